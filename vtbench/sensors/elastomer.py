@@ -353,7 +353,9 @@ class ElastomerModel:
 
     def _clear_state(self) -> None:
         rows, cols = self._shape
-        self._shear = np.zeros((2, rows, cols))  # stick-slip memory (N per taxel), planar layout
+        # Stick-slip memory (N per taxel) as complex Q_x + i Q_y: magnitudes, caps and net sums are
+        # then one array operation each.
+        self._shear = np.zeros((rows, cols), np.complex128)
         self._pressure = np.zeros((rows, cols))
         self._u = np.zeros((3, rows, cols))  # lagged noiseless field (mm), planar layout
         self._deformation = 0.0
@@ -415,25 +417,25 @@ class ElastomerModel:
         if not dt >= 0.0:
             raise ValueError(f"dt must be >= 0, got {dt}")
         depth = np.maximum(depth, 0.0)
-        contact = depth > 0.0
-        n_contact = int(np.count_nonzero(contact))
-        self._contact_fraction = n_contact / contact.size
-        shear = self._shear
+        n_contact = int(np.count_nonzero(depth))
+        self._contact_fraction = n_contact / depth.size
         u = self._u
 
         if n_contact == 0:
             # Nothing touches: no load, the gel springs back (through the lag).
-            shear[:] = 0.0
+            self._shear[:] = 0.0
             self._pressure = np.zeros(shape)
             if u.any():
                 u *= self._decay(dt)
         else:
             pressure = self._pressure_field(depth, normal_force)
-            self._stick_slip(shear, pressure, contact, tangential_force, rel_velocity, dt)
+            self._stick_slip(pressure, tangential_force, rel_velocity, dt)
             self._pressure = pressure
-            target = self._superpose(shear, pressure)
+            target = self._superpose(self._shear, pressure)
             # Viscoelastic lag: first-order low-pass toward the instantaneous elastic field.
-            u += (1.0 - self._decay(dt)) * (target - u)
+            target -= u
+            target *= 1.0 - self._decay(dt)
+            u += target
 
         u_xy2 = u[0] * u[0] + u[1] * u[1]
         self._tangential_deformation = math.sqrt(float(u_xy2.max())) / self.params.shear_limit_mm
@@ -469,37 +471,32 @@ class ElastomerModel:
 
     def _stick_slip(
         self,
-        shear: np.ndarray,
         pressure: np.ndarray,
-        contact: np.ndarray,
         tangential_force: np.ndarray,
         rel_velocity: np.ndarray,
         dt: float,
     ) -> None:
-        """Advances the per-taxel shear memory (planar (2, rows, cols), N) in place.
+        """Advances the per-taxel shear memory (complex (rows, cols), N) in place.
 
         * Stick: a taxel in contact is dragged along by the object, so its shear grows elastically
           with the relative displacement, s += k_t v dt (k_t = G A / T times the calibration scale).
         * Slip: the traction cannot leave the friction cone; where |s| > mu p the taxel slips and s
           is projected back onto |s| = mu p. The cap grows and shrinks with the local pressure.
-        * Release: taxels out of contact carry no traction (s = 0).
+        * Release: taxels out of contact carry no traction (p = 0 there, so the cap zeroes them).
         * Consistency: the memory keeps the spatial pattern, the engine measures the total. The
           missing net force T_meas - sum(s) is shared among the loaded taxels in proportion to their
           pressure, then the cone is enforced again (:func:`_share_net_force`; where that re-capping
           clips taxels, the shared amount is refined so the capped net still matches).
         """
-        # Work on the loaded taxels only (compressed to (2, n_contact)): the rest carry no shear.
-        idx = np.flatnonzero(contact)
-        flat = shear.reshape(2, -1)
-        s = flat[:, idx]
-        s += (self._k_t * dt) * rel_velocity.reshape(-1, 2)[idx].T
-        p = pressure.reshape(-1)[idx]
-        limit = self._mu * p
+        s = self._shear
+        v = rel_velocity
+        kdt = self._k_t * dt
+        s.real += kdt * v[..., 0]
+        s.imag += kdt * v[..., 1]
+        limit = self._mu * pressure
         _cap(s, limit)
-        t_meas = np.asarray(tangential_force, dtype=np.float64).reshape(2)
-        _share_net_force(s, p, limit, t_meas)
-        flat[:] = 0.0
-        flat[:, idx] = s
+        t = np.asarray(tangential_force, dtype=np.float64).reshape(2)
+        _share_net_force(s, pressure, limit, complex(t[0], t[1]))
 
     def _superpose(self, shear: np.ndarray, pressure: np.ndarray) -> np.ndarray:
         """Instantaneous marker field (3, rows, cols), mm: every loaded taxel's response summed.
@@ -511,7 +508,8 @@ class ElastomerModel:
         """
         rows, cols = self._shape
         loads = self._loads
-        loads[:2] = shear
+        loads[0] = shear.real
+        loads[1] = shear.imag
         loads[2] = pressure
         if self.method == "dense":
             field = (self._dense @ loads.reshape(-1)).reshape(3, rows, cols)
@@ -556,7 +554,7 @@ class ElastomerModel:
     @property
     def shear(self) -> np.ndarray:
         """(rows, cols, 2) shear traction load per taxel (N) of the last update."""
-        return np.moveaxis(self._shear, 0, -1).copy()
+        return np.stack([self._shear.real, self._shear.imag], axis=-1)
 
     @property
     def pitch_scale(self) -> float:
@@ -574,91 +572,99 @@ class ElastomerModel:
 
 
 def _cap(shear: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """Projects each taxel's shear (planar (2, ...)) onto the cone |s| <= mu p, in place.
+    """Projects each taxel's shear (complex) onto the cone |s| <= mu p, in place.
 
-    Returns the per-taxel scale applied: below 1 where the taxel slipped.
+    Returns the per-taxel scale applied: 1 where the taxel sticks, below 1 where it slipped, 0 where
+    it carries no load (limit 0).
     """
-    mag = np.sqrt(shear[0] * shear[0] + shear[1] * shear[1])
-    np.maximum(mag, _TINY, out=mag)
-    np.divide(limit, mag, out=mag)
-    np.minimum(mag, 1.0, out=mag)
-    shear *= mag
-    return mag
+    scale = np.abs(shear)
+    np.maximum(scale, limit, out=scale)
+    np.maximum(scale, _TINY, out=scale)
+    np.divide(limit, scale, out=scale)
+    shear *= scale
+    return scale
 
 
 def _share_net_force(
-    shear: np.ndarray, pressure: np.ndarray, limit: np.ndarray, t_meas: np.ndarray
+    shear: np.ndarray, pressure: np.ndarray, limit: np.ndarray, t_meas: complex
 ) -> None:
     """Makes the net shear equal the measured force by a pressure-weighted correction, in place.
 
-    ``shear`` is (2, n) over the n loaded taxels, ``pressure`` and ``limit`` (= mu p) are (n,).
+    ``shear`` (complex, Q_x + i Q_y), ``pressure`` and ``limit`` (= mu p) are per taxel, ``t_meas``
+    the measured net tangential force as a complex number.
 
-    Every loaded taxel receives p_i * lam of correction, lam a 2-vector, and is then capped to its
-    friction cone: s_i = cap_i(s0_i + p_i lam). The first guess lam = (T_meas - sum s0) / N is the
-    plain "share the missing force in proportion to pressure" rule, and it is exact when the cap
-    clips nothing. When it does clip (taxels already slipping the other way cannot take their
-    share), lam is refined by Newton's method on sum_i cap_i(s0_i + p_i lam) = T_meas. That map is
-    monotone (the gradient of a convex function of lam), its Jacobian is sum_i p_i (I if taxel i
-    sticks, else (mu p_i / |v_i|) (I - n_i n_i^T) with n_i its slip direction), and a few steps with
-    backtracking bring the net within _NET_FORCE_TOL * mu N of the measurement. If |T_meas| >= mu N
-    no sticking taxel can remain: friction wins and the whole contact slips along the measured
-    force, s_i = mu p_i T_meas / |T_meas| (the limit of the same correction as |lam| grows without
-    bound).
+    Every loaded taxel receives p_i * lam of correction, lam a 2-vector (complex here), and is then
+    capped to its friction cone: s_i = cap_i(s0_i + p_i lam). The first guess lam = (T_meas -
+    sum s0) / N is the plain "share the missing force in proportion to pressure" rule, and it is
+    exact when the cap clips nothing. When it does clip (taxels already slipping the other way cannot
+    take their share), lam is refined by Newton's method on sum_i cap_i(s0_i + p_i lam) = T_meas.
+    That map is monotone (the gradient of a convex function of lam), its Jacobian is sum_i p_i (I if
+    taxel i sticks, else (mu p_i / |v_i|) (I - n_i n_i^T) with n_i its slip direction), and a few
+    steps with backtracking bring the net within _NET_FORCE_TOL * mu N of the measurement. If
+    |T_meas| >= mu N no sticking taxel can remain: friction wins and the whole contact slips along
+    the measured force, s_i = mu p_i T_meas / |T_meas| (the limit of the same correction as |lam|
+    grows without bound).
     """
     total = float(pressure.sum())
     mu_total = float(limit.sum())
-    t_norm = math.hypot(t_meas[0], t_meas[1])
+    t_norm = abs(t_meas)
     if t_norm >= mu_total:
         # Beyond the friction limit: the lam -> infinity end of the family, gross slip with every
         # taxel on its cone along the measured force (the memory's pattern is wiped out).
         if t_norm > 0.0:
-            np.multiply(limit, (t_meas / t_norm)[:, None], out=shear)
+            np.multiply(limit, t_meas / t_norm, out=shear)
         else:
             shear[:] = 0.0
         return
     s0 = shear.copy()
-    lam = (t_meas - s0.sum(axis=1)) / total
-    shear += pressure * lam[:, None]
+    lam = (t_meas - complex(s0.sum())) / total
+    shear += pressure * lam
     scale = _cap(shear, limit)
-    if float(scale.min()) >= 1.0:
+    slipping = (scale < 1.0) & (limit > 0.0)
+    if not slipping.any():
         return  # nothing clipped: the net is T_meas exactly
     tol = _NET_FORCE_TOL * mu_total
-    resid = t_meas - shear.sum(axis=1)
-    err = math.hypot(resid[0], resid[1])
+    resid = t_meas - complex(shear.sum())
+    err = abs(resid)
     inv_limit2 = 1.0 / np.maximum(limit * limit, _TINY)
     max_step = 4.0 * mu_total / total
     for _ in range(_NEWTON_ITERATIONS):
         if err <= tol:
             return
         # Jacobian d(sum s) / d(lam): sticking taxels (scale 1) pass the correction on in full,
-        # slipping ones (|s| = mu p) only across their slip direction n = s / (mu p), scaled.
+        # slipping ones (|s| = mu p) only across their slip direction n = s / (mu p), scaled:
+        # J = sum w I - sum q s s^T, whose s s^T sums follow from sum q s^2 and sum q |s|^2.
         w = scale * pressure
-        q = np.where(scale < 1.0, w * inv_limit2, 0.0)
-        qx, qy = q * shear[0], q * shear[1]
+        q = np.where(slipping, w * inv_limit2, 0.0)
+        q_s2 = complex(np.dot(q.ravel(), (shear * shear).ravel()))
+        q_abs2 = float(np.dot(q.ravel(), (shear.real**2 + shear.imag**2).ravel()))
         w_sum = float(w.sum()) * (1.0 + 1e-12)
-        jxx = w_sum - float(np.dot(qx, shear[0]))
-        jxy = -float(np.dot(qx, shear[1]))
-        jyy = w_sum - float(np.dot(qy, shear[1]))
+        jxx = w_sum - 0.5 * (q_abs2 + q_s2.real)
+        jyy = w_sum - 0.5 * (q_abs2 - q_s2.real)
+        jxy = -0.5 * q_s2.imag
         det = jxx * jyy - jxy * jxy
-        step = np.array([jyy * resid[0] - jxy * resid[1], jxx * resid[1] - jxy * resid[0]]) / det
+        step = (
+            complex(jyy * resid.real - jxy * resid.imag, jxx * resid.imag - jxy * resid.real) / det
+        )
         # A shift of lam by 2 mu carries any taxel across its whole cone: longer steps are moot
         # (and a nearly singular Jacobian, all taxels slipping one way, would ask for them).
-        step_norm = math.hypot(step[0], step[1])
+        step_norm = abs(step)
         if not step_norm <= max_step:
             step *= max_step / step_norm if math.isfinite(step_norm) else 0.0
         for _ in range(8):  # backtrack until the residual shrinks
             trial = lam + step
-            np.multiply(pressure, trial[:, None], out=shear)
+            np.multiply(pressure, trial, out=shear)
             shear += s0
             scale = _cap(shear, limit)
-            resid_t = t_meas - shear.sum(axis=1)
-            err_t = math.hypot(resid_t[0], resid_t[1])
+            resid_t = t_meas - complex(shear.sum())
+            err_t = abs(resid_t)
             if err_t < err:
                 break
             step *= 0.5
         else:  # no progress: keep the best iterate
-            np.multiply(pressure, lam[:, None], out=shear)
+            np.multiply(pressure, lam, out=shear)
             shear += s0
             _cap(shear, limit)
             return
         lam, resid, err = trial, resid_t, err_t
+        slipping = (scale < 1.0) & (limit > 0.0)
