@@ -46,6 +46,52 @@ def gel_params(spec: TactileSpec) -> GelParams:
     )
 
 
+class ContactForces:
+    """This step's active contacts and their forces in the contact frames, read once per step.
+
+    With elliptic cones the constraint rows of a contact are its contact-frame force components
+    (normal first), which is what ``mj_contactForce`` returns, so all contacts are read in one
+    vectorised gather; pyramidal cones need ``mj_contactForce``'s conversion, contact by contact.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        n = data.ncon
+        con = data.contact
+        self.geom1 = con.geom1[:n]
+        self.geom2 = con.geom2[:n]
+        self.frame = con.frame[:n].reshape(n, 3, 3)
+        self.force = np.zeros((n, 3))  # normal, tangent 1, tangent 2 (contact frame, N)
+        if n == 0:
+            return
+        if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+            adr, dim = con.efc_address[:n], con.dim[:n]
+            for k in range(3):
+                rows = (adr >= 0) & (dim > k)
+                self.force[rows, k] = data.efc_force[adr[rows] + k]
+        else:
+            f6 = np.zeros(6)
+            for i in range(n):
+                mujoco.mj_contactForce(model, data, i, f6)
+                self.force[i] = f6[:3]
+
+    def on_geom(self, model: mujoco.MjModel, geom: int) -> tuple[np.ndarray, int]:
+        """Net force (world frame, N) the other geoms exert on ``geom``, and the body pressing
+        hardest on it (-1 when nothing presses)."""
+        on1, on2 = self.geom1 == geom, self.geom2 == geom
+        mine = np.flatnonzero(on1 | on2)
+        if mine.size == 0:
+            return np.zeros(3), -1
+        # The contact frame's normal points from geom1 to geom2: the force on geom1 is -f.
+        signed = self.force[mine] * np.where(on1[mine], -1.0, 1.0)[:, None]
+        force_world = np.einsum("kij,ki->j", self.frame[mine], signed)
+        normal = self.force[mine, 0]
+        best = int(np.argmax(normal))
+        if not normal[best] > 0.0:
+            return force_world, -1
+        other = self.geom2[mine[best]] if on1[mine[best]] else self.geom1[mine[best]]
+        return force_world, int(model.geom_bodyid[other])
+
+
 class Pad:
     """One fingertip pad bound to a compiled model."""
 
@@ -83,7 +129,6 @@ class Pad:
         self.model = ElastomerModel(gel_params(spec))
         self._depth = np.zeros(spec.rows * spec.cols)
         self._vel = np.zeros((spec.rows * spec.cols, 2))
-        self._f6 = np.zeros(6)
         self._twist = np.zeros(6)
         self.normal_force = 0.0
         self.tangential_force = np.zeros(2)
@@ -97,22 +142,19 @@ class Pad:
         self.in_contact = False
         self.contact_body = -1
 
-    def measure(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Reads footprint, net contact force and relative velocity for this control step."""
+    def measure(
+        self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactForces | None = None
+    ) -> None:
+        """Reads footprint, net contact force and relative velocity for this control step.
+
+        ``contacts`` is this step's :class:`ContactForces` (read once for both pads); without it the
+        pad reads them itself.
+        """
         self._depth[self.flat_index] = data.sensordata[self.adr : self.adr + self.nvert]
         rot = data.site_xmat[self.site].reshape(3, 3)
-        force_world = np.zeros(3)
-        best_body, best_n = -1, 0.0
-        if data.ncon:
-            contacts = data.contact
-            g1, g2 = contacts.geom1, contacts.geom2
-            for i in np.flatnonzero((g1 == self.gel_geom) | (g2 == self.gel_geom)):
-                # the contact frame's normal points from geom1 to geom2
-                other, sign = (g2[i], -1.0) if g1[i] == self.gel_geom else (g1[i], 1.0)
-                mujoco.mj_contactForce(model, data, int(i), self._f6)
-                force_world += sign * (contacts.frame[i].reshape(3, 3).T @ self._f6[:3])
-                if self._f6[0] > best_n:
-                    best_n, best_body = self._f6[0], int(model.geom_bodyid[other])
+        if contacts is None:
+            contacts = ContactForces(model, data)
+        force_world, best_body = contacts.on_geom(model, self.gel_geom)
         f_pad = rot.T @ force_world
         self.normal_force = max(0.0, -f_pad[2])
         self.tangential_force[:] = f_pad[:2]
@@ -189,10 +231,10 @@ class TactileSensor:
 
         ``publish`` forces a publication (the first frame of an episode).
         """
-        fields = []
+        contacts = ContactForces(model, data)
         for pad in self.pads:
-            pad.measure(model, data)
-            fields.append(pad.update(dt, rng))
+            pad.measure(model, data, contacts)
+        fields = [pad.update(dt, rng) for pad in self.pads]
         if not publish and time + 1e-9 < self._next_publish:
             return False
         for out, new in zip(self.fields, fields, strict=True):
