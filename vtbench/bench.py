@@ -1,19 +1,29 @@
-"""``vtbench bench``: throughput and memory of every registered env, as ratios to bare MuJoCo.
+"""``vtbench bench``: throughput and memory of every registered env, against bare MuJoCo and
+against the reference env.
 
 Everything is measured in one run, in one process pinned to one thread, so the ratios compare
 like with like on a noisy machine:
 
-1. control steps/s per observation mode, next to the same compiled model's bare ``mj_step``
-   throughput with the same number of substeps and no sensors (the physical limit); the ratio is
-   vtbench's overhead. The real-time factor is simulated seconds per wall second.
-2. the elastomer model's cost per pad update for each sensor spec (microseconds);
-3. render cost per frame at 96 x 96 and 224 x 224;
-4. evaluation throughput of the expert on the ``quick`` protocol with 1 and 2 workers, when the
-   evaluation package is installed (``--eval``);
-5. resident memory of one env and its growth over N short episodes (there must be none).
+1. control steps/s of every env in every observation mode under two workloads:
 
-Prints a table and writes JSON with the machine, versions and commit. ``--short`` is the CI smoke
-test: a few hundred steps, no assertions on timings (timings belong here, never in unit tests).
+   * ``random``: small random motions that keep the gripper command (a held tool stays held);
+     the reference probe's pads stay empty under it, the held-tool families' pads are loaded;
+   * ``expert``: each env's scripted expert doing its task (recorded once, replayed), so every
+     env, the probe included, has its pads loaded the way its task loads them. This is the
+     workload a policy produces, and the one the families are compared on.
+
+   The envs step in interleaved rounds (see :func:`interleaved_steps_per_s`), so the ratio to the
+   reference env (``--reference``, default the probe) and to the same compiled model's bare
+   ``mj_step`` (same substeps, no sensors: the physical limit) come from the same minutes;
+2. reset time, and resident memory of one env and its growth over N short episodes (must be 0);
+3. the elastomer model's cost per pad update for each sensor spec (microseconds);
+4. render cost per frame at 96 x 96 and 224 x 224;
+5. evaluation throughput of the expert on the ``quick`` protocol with 1 and 2 workers, when the
+   evaluation package is installed (``--eval``).
+
+Prints the tables and writes JSON with the machine, versions and commit. ``--short`` is the CI
+smoke test: a few hundred steps, no assertions on timings (timings belong here, never in unit
+tests).
 """
 
 from __future__ import annotations
@@ -41,7 +51,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--short", action="store_true", help="smoke-test sizes (CI)")
     p.add_argument("--envs", default="", help="comma-separated env ids (default: all registered)")
-    p.add_argument("--steps", type=int, default=600, help="control steps per measurement")
+    p.add_argument("--steps", type=int, default=600, help="timed control steps per env and mode")
+    p.add_argument(
+        "--rounds", type=int, default=6, help="interleaved rounds the steps are split in"
+    )
+    p.add_argument(
+        "--reference",
+        default="VT-Probe-v0",
+        help="env the others' throughput is compared with (the core's simplest scene)",
+    )
     p.add_argument("--episodes", type=int, default=200, help="episodes for the memory check")
     p.add_argument("--eval", action="store_true", help="also time the expert on the quick protocol")
     p.add_argument("--out", type=Path, default=Path("bench.json"))
@@ -73,28 +91,116 @@ def bare_steps_per_s(model, substeps: int, steps: int) -> float:
     return steps / (time.perf_counter() - t)
 
 
-def env_steps_per_s(env_id: str, obs_mode: str, steps: int, seed: int = 0):
-    """Control steps/s under small random motions that keep the gripper command (so a held tool
-    stays held and the episode keeps running), and the mean reset time, measured apart."""
-    import gymnasium as gym
+class RandomMotions:
+    """Small random motions that keep the gripper command, so a held tool stays held."""
 
-    env = gym.make(env_id, obs_mode=obs_mode, image_size=96)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    motions = rng.uniform(-0.1, 0.1, (steps, 6)).astype(np.float32)
-    step_time, reset_time, resets = 0.0, 0.0, 0
-    for m in motions:
+    name = "random"
+
+    def __init__(self, env_id: str, steps: int, seed: int = 0):
+        self.motions = np.random.default_rng(seed).uniform(-0.1, 0.1, (steps, 6))
+
+    def start(self, env, index: int) -> None:
+        env.reset(seed=index)
+
+    def action(self, env, t: int) -> np.ndarray:
         a = env.unwrapped.hold_action()
-        a[:6] = m
-        t = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(a)
-        step_time += time.perf_counter() - t
-        if terminated or truncated:
-            t = time.perf_counter()
-            env.reset()
-            reset_time += time.perf_counter() - t
-            resets += 1
-    return steps / step_time, env, (reset_time / resets if resets else None)
+        a[:6] = self.motions[t % len(self.motions)]
+        return a
+
+
+class ExpertReplay:
+    """The env's own scripted expert doing its task, recorded once and replayed.
+
+    The expert runs first (tactile observations and privileged state, which it plans with) and its
+    actions are stored per seeded episode; the timed env replays them from the same seeds. Physics
+    and sensor noise do not depend on the observation mode, so every mode steps through the same
+    trajectory, with the pads loaded as the task loads them, and the expert's own thinking is not
+    timed.
+    """
+
+    name = "expert"
+
+    def __init__(self, env_id: str, steps: int, seed: int = 0):
+        import gymnasium as gym
+
+        from vtbench.agents.protocol import episode_spec
+
+        env = gym.make(env_id, obs_mode="tactile", privileged=True)
+        expert = env.unwrapped.task.expert()
+        self.episodes: list[tuple[int, list[np.ndarray]]] = []
+        recorded = 0
+        while recorded < steps:
+            ep_seed = seed + len(self.episodes)
+            obs, _ = env.reset(seed=ep_seed)
+            expert.reset(episode_spec(env), ep_seed)
+            actions = []
+            done = False
+            while not done:
+                a = np.asarray(expert.act(obs), np.float32)
+                obs, _, terminated, truncated, _ = env.step(a)
+                actions.append(a)
+                done = terminated or truncated
+            self.episodes.append((ep_seed, actions))
+            recorded += len(actions)
+        env.close()
+        self._actions: list[np.ndarray] = []
+
+    def start(self, env, index: int) -> None:
+        ep_seed, self._actions = self.episodes[index % len(self.episodes)]
+        env.reset(seed=ep_seed)
+
+    def action(self, env, t: int) -> np.ndarray:
+        return self._actions[min(t, len(self._actions) - 1)]
+
+
+WORKLOADS = {w.name: w for w in (RandomMotions, ExpertReplay)}
+
+
+class _TimedEnv:
+    """One env stepping through its workload in timed blocks (resets are not timed)."""
+
+    def __init__(self, env_id: str, obs_mode: str, workload):
+        import gymnasium as gym
+
+        self.env = gym.make(env_id, obs_mode=obs_mode, image_size=96)
+        self.workload = workload
+        self.episode = 0
+        self.t = 0
+        self.workload.start(self.env, self.episode)
+
+    def block(self, steps: int) -> float:
+        """Seconds per control step over ``steps`` steps."""
+        elapsed = 0.0
+        for _ in range(steps):
+            a = self.workload.action(self.env, self.t)
+            start = time.perf_counter()
+            *_, terminated, truncated, _ = self.env.step(a)
+            elapsed += time.perf_counter() - start
+            self.t += 1
+            if terminated or truncated:
+                self.episode += 1
+                self.t = 0
+                self.workload.start(self.env, self.episode)
+        return elapsed / steps
+
+
+def interleaved_steps_per_s(
+    workloads: dict, obs_mode: str, rounds: int, block: int
+) -> dict[str, float]:
+    """Control steps/s of every env, measured in interleaved rounds.
+
+    Each round steps every env for ``block`` steps in turn; an env's rate is the inverse of its
+    median block time. Drift in the machine's speed (other jobs, frequency) then hits all envs
+    alike, which is what makes the ratios between them meaningful on a shared machine.
+    """
+    timed = {env_id: _TimedEnv(env_id, obs_mode, w) for env_id, w in workloads.items()}
+    samples: dict[str, list[float]] = {env_id: [] for env_id in timed}
+    for _ in range(rounds):
+        for env_id, t in timed.items():
+            samples[env_id].append(t.block(block))
+    for t in timed.values():
+        t.env.close()
+    return {env_id: 1.0 / float(np.median(v)) for env_id, v in samples.items()}
 
 
 def reset_ms(env_id: str, repeats: int) -> float:
@@ -244,36 +350,51 @@ def provenance() -> dict:
 
 def run_bench(args) -> int:
     _pin_threads()
+    import gymnasium as gym
+
     import vtbench
 
     envs = [e for e in args.envs.split(",") if e] or vtbench.env_ids()
     steps = 120 if args.short else args.steps
     episodes = 10 if args.short else args.episodes
+    rounds = 2 if args.short else args.rounds
+    block = max(1, steps // rounds)
     result = {"provenance": provenance(), "envs": {}, "short": bool(args.short)}
-    print(f"{'env':<18} {'mode':<12} {'steps/s':>9} {'bare/s':>9} {'ratio':>6} {'RTF':>6}")
+    result["method"] = {"rounds": rounds, "block_steps": block, "reference": args.reference}
+
     for env_id in envs:
-        row = {}
-        bare = None
-        for mode in OBS_MODES:
-            rate, env, _ = env_steps_per_s(env_id, mode, steps)
-            if bare is None:
-                u = env.unwrapped
-                bare = bare_steps_per_s(u.model, u.physics.substeps, steps)
-            env.close()
-            rtf = rate / 60.0
-            row[mode] = {"steps_per_s": rate, "ratio_to_bare": rate / bare, "realtime_factor": rtf}
-            print(
-                f"{env_id:<18} {mode:<12} {rate:>9.0f} {bare:>9.0f} {rate / bare:>6.2f} {rtf:>6.1f}"
-            )
-        row["bare_steps_per_s"] = bare
+        env = gym.make(env_id, obs_mode="state")
+        env.reset(seed=0)
+        u = env.unwrapped
+        row = {"bare_steps_per_s": bare_steps_per_s(u.model, u.physics.substeps, steps)}
+        env.close()
         row["reset_ms"] = reset_ms(env_id, 5 if args.short else 20)
-        print(f"{env_id:<18} reset: {row['reset_ms']:.1f} ms")
         row["memory"] = memory_growth(env_id, episodes)
         print(
-            f"{env_id:<18} memory: env {row['memory']['env_mb']:.1f} MiB, growth over "
+            f"{env_id:<18} bare {row['bare_steps_per_s']:.0f} steps/s, reset "
+            f"{row['reset_ms']:.1f} ms, env {row['memory']['env_mb']:.1f} MiB, growth over "
             f"{episodes} episodes {row['memory']['growth_mb']:+.1f} MiB"
         )
         result["envs"][env_id] = row
+
+    reference = args.reference if args.reference in envs else None
+    result["steps_per_s"] = {}
+    for name, workload_cls in WORKLOADS.items():
+        workloads = {env_id: workload_cls(env_id, rounds * block) for env_id in envs}
+        table = result["steps_per_s"][name] = {}
+        print(f"\nworkload {name}: control steps/s (x {reference or 'reference'}, x bare)")
+        print(f"{'env':<18}" + "".join(f" {m:>22}" for m in OBS_MODES))
+        for mode in OBS_MODES:
+            table[mode] = interleaved_steps_per_s(workloads, mode, rounds, block)
+        for env_id in envs:
+            cells = ""
+            for mode in OBS_MODES:
+                rate = table[mode][env_id]
+                bare = result["envs"][env_id]["bare_steps_per_s"]
+                ref = f"{rate / table[mode][reference]:.2f}" if reference else "-"
+                cells += f" {rate:>8.0f} (x{ref}, x{rate / bare:.2f})"
+            print(f"{env_id:<18}{cells}")
+
     result["tactile_update_us"] = tactile_update_us(50 if args.short else 500)
     for name, us in result["tactile_update_us"].items():
         print(f"tactile update {name:<14} {us:8.1f} us per pad")
