@@ -41,7 +41,7 @@ def run_episode(env, expert, seed: int, perturb: str | None = None) -> dict:
     while True:
         obs, _, terminated, truncated, info = env.step(expert.act(obs))
         steps += 1
-        if info["contact"]:
+        if info["pad_contact"]:  # the pads on the plug; info["contact"] is the plug on the port
             contact_steps += 1
             areas.append(info["contact_area"])
         forces.append(max(info["normal_force"]))

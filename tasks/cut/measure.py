@@ -14,7 +14,7 @@ Settings (the paper's protocols for the cut family):
 
 Seeds start at ``1_000_000 + 1000 * object_index`` (object_index in the evaluation list) so they never
 collide with evaluation seeds. Besides the success table it prints the effective contact ratio
-(fraction of steps with ``info["contact"]``: any pad touching anything, so about 1 for a held knife),
+(fraction of steps with ``info["contact"]``, the task's interaction contact: knife on vegetable),
 the cut-contact ratio (steps with the knife pressing on the vegetable, over 0.5 N), the contact-area
 distribution by decile over contact steps, and the force figures: peak pad normal force, peak knife
 normal force on the vegetable and the drop of that force when the cut goes through (the largest

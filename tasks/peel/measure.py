@@ -11,8 +11,8 @@ Seeds: ``1_000_000 + 1000 * object_index + offset + episode`` with offset 0 (O),
 second unseen height) and 600 (P); object_index is the object's position in the training list.
 
 Printed: the success table (rate with a Wilson 95 % interval, mean progress, failure reasons), the
-effective contact ratio (fraction of control steps with ``info["contact"]``; a held tool keeps both
-pads in contact, so the blade-on-skin ratio is printed beside it), the contact-area distribution by
+effective contact ratio (fraction of control steps with ``info["contact"]``, the task's interaction
+contact: blade on skin; the blade-on-skin ratio of the task's own flag is printed beside it), the contact-area distribution by
 decile over contact steps, and peak forces (pad normal force, blade force) and gel deformation.
 ``--speed`` also times ``env.step`` of this env and of VT-Probe-v0 (obs_mode "tactile", both driven
 by their experts) in alternating blocks of one run.

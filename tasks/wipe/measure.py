@@ -8,8 +8,8 @@ seeded moment while the sponge is on the surface). Seeds start at 1_000_000 + 10
 (index in the family's object table), so they never meet evaluation seeds.
 
 Printed: the success table (with Wilson 95 % intervals and the failure reasons), the effective
-contact ratio (fraction of steps with ``info["contact"]``, i.e. a pad touching something: always
-about 1 for a held tool) and the sponge-surface contact ratio, the contact-area distribution by
+contact ratio (fraction of steps with ``info["contact"]``, the task's interaction contact: sponge
+on the object's surface) and the sponge-surface contact ratio, the contact-area distribution by
 decile of ``info["contact_area"]`` over contact steps, and the peak pad and surface forces.
 """
 
@@ -164,7 +164,7 @@ def report(result: dict) -> str:
     lines += [
         "",
         f"episodes: {len(all_eps)}, steps: {steps}",
-        f"effective contact ratio (info['contact'], any pad touching): {contact / steps:.2f}",
+        f"effective contact ratio (info['contact'], sponge on surface): {contact / steps:.2f}",
         f"sponge-surface contact ratio (info['surface_contact']): {surface / steps:.2f}",
         "contact area by decile (fraction of contact steps): "
         + " ".join(f"{10 * i}-{10 * i + 10}%: {v:.2f}" for i, v in enumerate(hist)),
