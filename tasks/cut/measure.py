@@ -8,9 +8,9 @@ Settings (the paper's protocols for the cut family):
 * ``G``: every evaluation object with the unseen ``small_knife``;
 * ``P``: the representative object (cucumber) displaced 2 cm up or down in 0.1 s (alternating by
   episode) once the cut is 30 % deep, i.e. mid-contact (``env.perturb(VerticalDisplacement(...))``);
-* ``Pe``: the same displacement with the trigger of ``vtbench.eval.protocols`` (after 30 control
-  steps with pad contact, a reset option). The pads hold the knife from the first step, so this
-  fires at step 30, during the approach, not mid-cut.
+* ``Pe``: the same displacement with the trigger of ``vtbench.eval.protocols`` (a reset option:
+  after 30 control steps of the task's interaction contact, ``info["contact"]``, the knife on the
+  vegetable or the board), so it too fires mid-cut.
 
 Seeds start at ``1_000_000 + 1000 * object_index`` (object_index in the evaluation list) so they never
 collide with evaluation seeds. Besides the success table it prints the effective contact ratio

@@ -166,7 +166,7 @@ def speed(steps: int = 300, blocks: int = 6) -> dict[str, dict[str, float]]:
                 obs, _, terminated, truncated, info = env.step(action)
                 dt = time.perf_counter() - t0
                 spent += dt
-                if info["contact"]:
+                if info["pad_contact"]:
                     spent_contact += dt
                     n_contact += 1
                 if terminated or truncated:
