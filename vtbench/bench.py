@@ -216,28 +216,29 @@ def reset_ms(env_id: str, repeats: int) -> float:
 
 
 def tactile_update_us(repeats: int) -> dict[str, float]:
-    """Elastomer update cost per pad for each sensor spec, on a pressed-sphere footprint."""
-    from vtbench.sensors.elastomer import ElastomerModel
+    """Elastomer update cost per pad for each sensor spec: both pads of a gripper in one bank (as
+    the env runs them), each under a pressed-sphere footprint that slides."""
+    from vtbench.sensors.elastomer import GelBank
     from vtbench.sensors.specs import SENSORS
     from vtbench.sensors.tactile import gel_params
 
     out = {}
     for name, spec in SENSORS.items():
-        model = ElastomerModel(gel_params(spec))
+        bank = GelBank(gel_params(spec), 2)
         rng = np.random.default_rng(0)
-        model.reset(rng)
+        bank.reset(rng)
         r, c = np.mgrid[: spec.rows, : spec.cols]
         d2 = ((r - spec.rows / 2) ** 2 + (c - spec.cols / 2) ** 2) * spec.pitch_m**2
-        depth = np.clip(0.0004 - d2 / (2 * 0.006), 0, None)
-        vel = np.zeros((spec.rows, spec.cols, 2))
+        depth = np.stack([np.clip(0.0004 - d2 / (2 * 0.006), 0, None)] * 2)
+        vel = np.zeros((2, spec.rows, spec.cols, 2))
         vel[..., 0] = 0.01
-        force = np.array([0.3, 0.0])
+        normal, force = np.full(2, 2.0), np.array([[0.3, 0.0], [0.3, 0.0]])
         for _ in range(10):
-            model.update(depth, 2.0, force, vel, 1 / 60, rng)
+            bank.update(depth, normal, force, vel, 1 / 60, rng)
         t = time.perf_counter()
         for _ in range(repeats):
-            model.update(depth, 2.0, force, vel, 1 / 60, rng)
-        out[name] = (time.perf_counter() - t) / repeats * 1e6
+            bank.update(depth, normal, force, vel, 1 / 60, rng)
+        out[name] = (time.perf_counter() - t) / repeats / 2 * 1e6
     return out
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vtbench.sensors.elastomer import ElastomerModel, GelParams, _half_space_response
+from vtbench.sensors.elastomer import ElastomerModel, GelBank, GelParams, _half_space_response
 
 DT = 1.0 / 60.0
 
@@ -384,3 +384,34 @@ def test_invalid_inputs_are_rejected():
     p = m.params
     with pytest.raises(ValueError):
         m.update(np.zeros((p.cols, p.rows)), 0.0, np.zeros(2), still(p), DT, None)
+
+
+@pytest.mark.parametrize("method", ["fft", "dense"])
+def test_a_bank_of_pads_equals_the_pads_alone(method):
+    """Pads updated together in a GelBank give each pad's own single-pad result, also when one pad
+    is unloaded and when the other slips (the net-force refinement runs per pad)."""
+    m0, m1 = make(method), make(method)
+    p = m0.params
+    bank = GelBank(p, 2, method=method)
+    for m in (m0, m1):
+        m.reset(None)
+    bank.reset(None)
+    k = tangential_stiffness(p)
+    depth = sphere_cap(p, 0.006, 8e-4)
+    slide = still(p)
+    slide[..., 0] = 0.3 / (k * DT)  # far past the friction cone: the pad slips
+    for step in range(6):
+        loaded = step % 3 != 2
+        d1 = depth if loaded else np.zeros_like(depth)
+        forces = (2.0, 1.5 if loaded else 0.0)
+        t0, t1 = np.array([0.4, -0.1]), np.array([1.0, 0.0]) if loaded else np.zeros(2)
+        want = [
+            m0.update(depth, forces[0], t0, still(p), DT, None),
+            m1.update(d1, forces[1], t1, slide, DT, None),
+        ]
+        got = bank.update(
+            np.stack([depth, d1]), forces, np.stack([t0, t1]), np.stack([still(p), slide]), DT, None
+        )
+        for i in range(2):
+            np.testing.assert_allclose(got[i], want[i], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(bank.deformation, [m0.deformation, m1.deformation], rtol=1e-5)

@@ -277,11 +277,17 @@ _NET_FORCE_TOL = 1e-6
 _CONV_DTYPE = np.float32
 
 
-class ElastomerModel:
-    """Gel of one tactile pad: contact quantities in, marker displacement field (mm) out.
+class GelBank:
+    """The gels of ``count`` identical pads, simulated together: contact quantities in, marker
+    displacement fields (mm) out.
 
-    Construct once per pad (the kernels and their spectra are computed here), call :meth:`reset` at
-    the start of every episode and :meth:`update` once per control step.
+    Every array carries a leading pad axis; each pad has its own lattice jitter, stick-slip memory
+    and lag state. Both fingertips of a gripper are one bank, so each numpy operation and each FFT
+    call of a control step serves both pads at once (the per-call overhead, not the arithmetic,
+    dominates on 35 x 20 grids). :class:`ElastomerModel` is the single-pad interface.
+
+    Construct once (the kernels and their spectra are computed here), call :meth:`reset` at the
+    start of every episode and :meth:`update` once per control step.
 
     ``method`` picks how the superposition is evaluated: ``"fft"`` (convolution through precomputed
     kernel spectra), ``"dense"`` (one matrix product with the same kernels laid out per marker-taxel
@@ -289,14 +295,17 @@ class ElastomerModel:
     round-off.
     """
 
-    def __init__(self, params: GelParams, *, method: str = "auto"):
+    def __init__(self, params: GelParams, count: int, *, method: str = "auto"):
         p = params
         if method not in ("auto", "fft", "dense"):
             raise ValueError(f"method must be 'auto', 'fft' or 'dense', got {method!r}")
+        if count < 1:
+            raise ValueError(f"count must be >= 1, got {count}")
         if method == "auto":
             method = "dense" if p.rows * p.cols <= _DENSE_MAX_TAXELS else "fft"
         self.params = p
         self.method = method
+        self.count = int(count)
         self._shape = (p.rows, p.cols)
         self._area = p.taxel_area_m2
         self._k_t = p.tangential_stiffness
@@ -308,17 +317,25 @@ class ElastomerModel:
         self._beta_t, self._beta_n = _attenuation_betas(p)
         # Sub-cell quadrature points at most h / 2 apart (see _lattice_kernels).
         self._n_sub = int(min(16, max(1, math.ceil(2.0 * p.pitch_m / p.marker_depth_m))))
-        self._loads = np.zeros((3, p.rows, p.cols), _CONV_DTYPE)  # (Q_x, Q_y, P) planes
-        self._pitch_scale = 1.0
-        self._rotation = 0.0
-        self._build_kernels(1.0, 0.0)
+        self._loads = np.zeros((count, 3, p.rows, p.cols), _CONV_DTYPE)  # (Q_x, Q_y, P) planes
+        rows, cols = self._shape
+        m, n = self._fft_shape
+        if method == "dense":
+            self._dense = np.zeros((count, 3 * rows * cols, 3 * rows * cols), _CONV_DTYPE)
+        else:
+            self._spectra = np.zeros((count, 3, 3, m, n // 2 + 1), np.complex64)
+        self._pitch_scale = np.ones(count)
+        self._rotation = np.zeros(count)
+        for pad in range(count):
+            self._build_kernels(pad, 1.0, 0.0)
         self._clear_state()
 
     # ---------------------------------------------------------------------------------------------
     # setup
 
-    def _build_kernels(self, pitch_scale: float, rotation: float) -> None:
-        """Kernels for a marker lattice of pitch ``pitch * pitch_scale`` rotated by ``rotation``.
+    def _build_kernels(self, pad: int, pitch_scale: float, rotation: float) -> None:
+        """Kernels of ``pad`` for a marker lattice of pitch ``pitch * pitch_scale`` rotated by
+        ``rotation``.
 
         The rotation is folded into the kernels: the camera reports displacement in the axes of its
         (rotated) marker lattice, i.e. the pad-frame xy vector turned by -rotation. That is linear
@@ -338,8 +355,7 @@ class ElastomerModel:
             jb = np.arange(cols)[None, :, None, None] - np.arange(cols)[None, None, None, :]
             dense = k[:, :, ia + rows - 1, jb + cols - 1]  # (3, 3, rows, cols, rows, cols)
             n = rows * cols
-            dense = dense.reshape(3, 3, n, n).transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
-            self._dense = np.ascontiguousarray(dense, dtype=_CONV_DTYPE)
+            self._dense[pad] = dense.reshape(3, 3, n, n).transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
         else:
             m, n = self._fft_shape
             wrapped = np.zeros((3, 3, m, n))
@@ -347,43 +363,261 @@ class ElastomerModel:
             ra = np.arange(-(rows - 1), rows) % m
             rb = np.arange(-(cols - 1), cols) % n
             wrapped[:, :, ra[:, None], rb[None, :]] = k
-            self._spectra = np.fft.rfft2(wrapped).astype(np.complex64)
-        self._pitch_scale = pitch_scale
-        self._rotation = rotation
+            self._spectra[pad] = np.fft.rfft2(wrapped)
+        self._pitch_scale[pad] = pitch_scale
+        self._rotation[pad] = rotation
 
     def _clear_state(self) -> None:
-        rows, cols = self._shape
+        shape = (self.count, *self._shape)
         # Stick-slip memory (N per taxel) as complex Q_x + i Q_y: magnitudes, caps and net sums are
         # then one array operation each.
-        self._shear = np.zeros((rows, cols), np.complex128)
-        self._pressure = np.zeros((rows, cols))
-        self._u = np.zeros((3, rows, cols))  # lagged noiseless field (mm), planar layout
-        self._deformation = 0.0
-        self._tangential_deformation = 0.0
-        self._contact_fraction = 0.0
+        self._shear = np.zeros(shape, np.complex128)
+        self._pressure = np.zeros(shape)
+        self._u = np.zeros((self.count, 3, *self._shape))  # lagged noiseless field (mm), planar
+        self._deformation = np.zeros(self.count)
+        self._tangential_deformation = np.zeros(self.count)
+        self._contact_fraction = np.zeros(self.count)
 
     def reset(self, rng: np.random.Generator | None) -> None:
         """Starts an episode: clears the stick-slip memory and the lag, redraws the lattice jitter.
 
-        With a generator, the marker pitch is scaled by 1 + U(-pitch_jitter, pitch_jitter) and the
-        marker lattice rotated by U(-rotation_jitter_deg, rotation_jitter_deg) about the pad normal
-        (two draws, so an episode is reproducible from the generator's state). ``None`` restores the
-        nominal lattice. The pitch scale stretches the kernel lattice about its centre (taxel cells
-        included; loads stay mapped index to index), so the kernels are rebuilt here, once per
-        episode: a few milliseconds for a 35 x 20 grid.
+        With a generator, each pad's marker pitch is scaled by 1 + U(-pitch_jitter, pitch_jitter)
+        and its lattice rotated by U(-rotation_jitter_deg, rotation_jitter_deg) about the pad normal
+        (two draws per pad, pad by pad, so an episode is reproducible from the generator's state).
+        ``None`` restores the nominal lattice. The pitch scale stretches the kernel lattice about
+        its centre (taxel cells included; loads stay mapped index to index), so the kernels are
+        rebuilt here, once per episode: a few milliseconds per pad for a 35 x 20 grid.
         """
         p = self.params
-        if rng is None:
-            scale, rotation = 1.0, 0.0
-        else:
-            scale = 1.0 + p.pitch_jitter * float(rng.uniform(-1.0, 1.0))
-            rotation = math.radians(p.rotation_jitter_deg) * float(rng.uniform(-1.0, 1.0))
-        if scale != self._pitch_scale or rotation != self._rotation:
-            self._build_kernels(scale, rotation)
+        for pad in range(self.count):
+            if rng is None:
+                scale, rotation = 1.0, 0.0
+            else:
+                scale = 1.0 + p.pitch_jitter * float(rng.uniform(-1.0, 1.0))
+                rotation = math.radians(p.rotation_jitter_deg) * float(rng.uniform(-1.0, 1.0))
+            if scale != self._pitch_scale[pad] or rotation != self._rotation[pad]:
+                self._build_kernels(pad, scale, rotation)
         self._clear_state()
 
     # ---------------------------------------------------------------------------------------------
     # per step
+
+    def update(
+        self,
+        depth: np.ndarray,
+        normal_force: np.ndarray,
+        tangential_force: np.ndarray,
+        rel_velocity: np.ndarray,
+        dt: float,
+        rng: np.random.Generator | None,
+    ) -> np.ndarray:
+        """Advances the gels by ``dt``; returns the marker fields, float32 (count, rows, cols, 3) mm.
+
+        Args:
+            depth: (count, rows, cols) penetration depth (m, >= 0; negative values are read as 0).
+            normal_force: (count,) total normal force on each pad (N, >= 0) from the engine.
+            tangential_force: (count, 2) net tangential force on each gel surface, pad (x, y) (N).
+            rel_velocity: (count, rows, cols, 2) velocity of the object relative to the pad (m/s).
+            dt: seconds since the previous update.
+            rng: noise source; None gives the noiseless fields.
+
+        Components: x, y shear and z normal displacement, z positive into the gel.
+        """
+        shape = (self.count, *self._shape)
+        depth = np.asarray(depth, dtype=np.float64)
+        rel_velocity = np.asarray(rel_velocity, dtype=np.float64)
+        normal_force = np.asarray(normal_force, dtype=np.float64).reshape(-1)
+        tangential_force = np.asarray(tangential_force, dtype=np.float64)
+        if (
+            depth.shape != shape
+            or rel_velocity.shape != (*shape, 2)
+            or normal_force.shape != (self.count,)
+            or tangential_force.shape != (self.count, 2)
+        ):
+            raise ValueError(
+                f"expected depth {shape}, normal_force ({self.count},), tangential_force "
+                f"({self.count}, 2) and rel_velocity {(*shape, 2)}, got {depth.shape}, "
+                f"{normal_force.shape}, {tangential_force.shape} and {rel_velocity.shape}"
+            )
+        if not dt >= 0.0:
+            raise ValueError(f"dt must be >= 0, got {dt}")
+        depth = np.maximum(depth, 0.0)
+        n_contact = np.count_nonzero(depth, axis=(1, 2))
+        self._contact_fraction = n_contact / (shape[1] * shape[2])
+        loaded = n_contact > 0
+        u = self._u
+
+        if not loaded.any():
+            # Nothing touches: no load, the gels spring back (through the lag).
+            self._shear[:] = 0.0
+            self._pressure = np.zeros(shape)
+            if u.any():
+                u *= self._decay(dt)
+        else:
+            # An unloaded pad in the batch has zero pressure, hence zero shear and a zero target,
+            # and its field decays through the same lag.
+            pressure = self._pressure_field(depth, normal_force)
+            self._stick_slip(pressure, tangential_force, rel_velocity, dt, loaded)
+            self._pressure = pressure
+            target = self._superpose(self._shear, pressure)
+            # Viscoelastic lag: first-order low-pass toward the instantaneous elastic field.
+            target -= u
+            target *= 1.0 - self._decay(dt)
+            u += target
+
+        u_xy2 = u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]
+        self._tangential_deformation = np.sqrt(u_xy2.max(axis=(1, 2))) / self.params.shear_limit_mm
+        self._deformation = np.maximum(
+            self._tangential_deformation, u[:, 2].max(axis=(1, 2)) / self.params.normal_limit_mm
+        )
+
+        # Read-out imperfections; the physics state above stays noiseless.
+        out = np.empty((*shape, 3), np.float32)
+        if rng is not None and self.params.noise_mm > 0.0:
+            noise = rng.standard_normal(out.shape, dtype=np.float32)
+            noise *= np.float32(self.params.noise_mm)
+            np.add(u.transpose(0, 2, 3, 1), noise, out=out, casting="same_kind")
+        else:
+            out[...] = u.transpose(0, 2, 3, 1)
+        if rng is not None and self.params.dropout > 0.0:
+            out[rng.random(shape) < self.params.dropout] = 0.0
+        return out
+
+    def _pressure_field(self, depth: np.ndarray, normal_force: np.ndarray) -> np.ndarray:
+        """Normal load per taxel (N): proportional to depth, summing to the measured normal force.
+
+        Linear in depth, as for a Winkler bed of gel columns, which is what a thin bonded layer
+        under a blunt indenter approaches; the engine's force sets the scale so the tactile field
+        and the dynamics agree. A contact the engine has not loaded yet (normal_force == 0 with
+        depth > 0, which happens for a frame) falls back to the gel's own column stiffness p_i = E
+        d_i A / T, so the field stays physical rather than vanishing.
+        """
+        total_depth = depth.sum(axis=(1, 2))
+        scale = np.where(
+            normal_force > 0.0,
+            normal_force / np.maximum(total_depth, _TINY),
+            self._fallback_stiffness,
+        )
+        return depth * scale[:, None, None]
+
+    def _stick_slip(
+        self,
+        pressure: np.ndarray,
+        tangential_force: np.ndarray,
+        rel_velocity: np.ndarray,
+        dt: float,
+        loaded: np.ndarray,
+    ) -> None:
+        """Advances the per-taxel shear memory (complex (count, rows, cols), N) in place.
+
+        * Stick: a taxel in contact is dragged along by the object, so its shear grows elastically
+          with the relative displacement, s += k_t v dt (k_t = G A / T times the calibration scale).
+        * Slip: the traction cannot leave the friction cone; where |s| > mu p the taxel slips and s
+          is projected back onto |s| = mu p. The cap grows and shrinks with the local pressure.
+        * Release: taxels out of contact carry no traction (p = 0 there, so the cap zeroes them).
+        * Consistency: the memory keeps the spatial pattern, the engine measures the total. The
+          missing net force T_meas - sum(s) is shared among the loaded taxels in proportion to their
+          pressure, then the cone is enforced again (:func:`_share_net_force`; where that re-capping
+          clips taxels, the shared amount is refined so the capped net still matches).
+        """
+        s = self._shear
+        kdt = self._k_t * dt
+        s.real += kdt * rel_velocity[..., 0]
+        s.imag += kdt * rel_velocity[..., 1]
+        limit = self._mu * pressure
+        _cap(s, limit)
+        t_meas = tangential_force[:, 0] + 1j * tangential_force[:, 1]
+        _share_net_force(s, pressure, limit, t_meas, loaded)
+
+    def _superpose(self, shear: np.ndarray, pressure: np.ndarray) -> np.ndarray:
+        """Instantaneous marker fields (count, 3, rows, cols), mm: every loaded taxel's response.
+
+        The kernels are translation-invariant on the fixed lattice, so the superposition is a 2-D
+        convolution. FFT path: the transforms are split per axis so that only the nonzero rows of
+        the zero-padded loads are transformed on the way in and only the marker rows on the way out.
+        Dense path (small grids): one (3n x 3n) matrix-vector product per pad with the same kernels.
+        """
+        rows, cols = self._shape
+        loads = self._loads
+        loads[:, 0] = shear.real
+        loads[:, 1] = shear.imag
+        loads[:, 2] = pressure
+        if self.method == "dense":
+            flat = loads.reshape(self.count, -1, 1)
+            field = np.matmul(self._dense, flat).reshape(self.count, 3, rows, cols)
+        else:
+            m, n = self._fft_shape
+            lhat = _fft.fft(_fft.rfft(loads, n=n, axis=-1), n=m, axis=-2)  # (count, 3, m, n')
+            k = self._spectra  # (count, disp, load, m, n')
+            uhat = k[:, :, 0] * lhat[:, None, 0]
+            uhat += k[:, :, 1] * lhat[:, None, 1]
+            uhat += k[:, :, 2] * lhat[:, None, 2]
+            field = _fft.irfft(_fft.ifft(uhat, axis=-2)[..., :rows, :], n=n, axis=-1)[..., :cols]
+        return field
+
+    def _decay(self, dt: float) -> float:
+        """exp(-dt / lag_s): the part of the previous field a first-order lag keeps after dt."""
+        lag = self.params.lag_s
+        return math.exp(-dt / lag) if lag > 0.0 else 0.0
+
+    # ---------------------------------------------------------------------------------------------
+    # read-outs of the last update, one entry per pad
+
+    @property
+    def deformation(self) -> np.ndarray:
+        """max(max |u_xy| / shear_limit_mm, max u_z / normal_limit_mm) of the noiseless field."""
+        return self._deformation.copy()
+
+    @property
+    def tangential_deformation(self) -> np.ndarray:
+        """max |u_xy| / shear_limit_mm of the noiseless lagged field."""
+        return self._tangential_deformation.copy()
+
+    @property
+    def contact_area_fraction(self) -> np.ndarray:
+        """Fraction of taxels with depth > 0 at the last update."""
+        return np.array(self._contact_fraction, dtype=float)
+
+    @property
+    def pressure(self) -> np.ndarray:
+        """(count, rows, cols) normal load per taxel (N) of the last update."""
+        return self._pressure.copy()
+
+    @property
+    def shear(self) -> np.ndarray:
+        """(count, rows, cols, 2) shear traction load per taxel (N) of the last update."""
+        return np.stack([self._shear.real, self._shear.imag], axis=-1)
+
+    @property
+    def pitch_scale(self) -> np.ndarray:
+        """Marker pitch factor drawn by the last reset (1.0 = nominal)."""
+        return self._pitch_scale.copy()
+
+    @property
+    def rotation_rad(self) -> np.ndarray:
+        """Marker lattice rotation drawn by the last reset (rad).
+
+        The returned xy displacements are the pad-frame vectors turned by -rotation_rad (the camera
+        measures in the axes of its rotated lattice).
+        """
+        return self._rotation.copy()
+
+
+class ElastomerModel:
+    """Gel of one tactile pad: contact quantities in, marker displacement field (mm) out.
+
+    A :class:`GelBank` of one pad without the pad axis; see there for ``method``. Construct once per
+    pad, call :meth:`reset` at the start of every episode and :meth:`update` once per control step.
+    """
+
+    def __init__(self, params: GelParams, *, method: str = "auto"):
+        self._bank = GelBank(params, 1, method=method)
+        self.params = params
+        self.method = self._bank.method
+
+    def reset(self, rng: np.random.Generator | None) -> None:
+        """Clears the memory and the lag and redraws the lattice jitter (see GelBank.reset)."""
+        self._bank.reset(rng)
 
     def update(
         self,
@@ -403,10 +637,8 @@ class ElastomerModel:
             rel_velocity: (rows, cols, 2) velocity of the object relative to the pad (m/s).
             dt: seconds since the previous update.
             rng: noise source; None gives the noiseless field.
-
-        Components: x, y shear and z normal displacement, z positive into the gel.
         """
-        shape = self._shape
+        shape = self._bank._shape
         depth = np.asarray(depth, dtype=np.float64)
         rel_velocity = np.asarray(rel_velocity, dtype=np.float64)
         if depth.shape != shape or rel_velocity.shape != (*shape, 2):
@@ -414,161 +646,43 @@ class ElastomerModel:
                 f"expected depth {shape} and rel_velocity {(*shape, 2)}, got "
                 f"{depth.shape} and {rel_velocity.shape}"
             )
-        if not dt >= 0.0:
-            raise ValueError(f"dt must be >= 0, got {dt}")
-        depth = np.maximum(depth, 0.0)
-        n_contact = int(np.count_nonzero(depth))
-        self._contact_fraction = n_contact / depth.size
-        u = self._u
-
-        if n_contact == 0:
-            # Nothing touches: no load, the gel springs back (through the lag).
-            self._shear[:] = 0.0
-            self._pressure = np.zeros(shape)
-            if u.any():
-                u *= self._decay(dt)
-        else:
-            pressure = self._pressure_field(depth, normal_force)
-            self._stick_slip(pressure, tangential_force, rel_velocity, dt)
-            self._pressure = pressure
-            target = self._superpose(self._shear, pressure)
-            # Viscoelastic lag: first-order low-pass toward the instantaneous elastic field.
-            target -= u
-            target *= 1.0 - self._decay(dt)
-            u += target
-
-        u_xy2 = u[0] * u[0] + u[1] * u[1]
-        self._tangential_deformation = math.sqrt(float(u_xy2.max())) / self.params.shear_limit_mm
-        self._deformation = max(
-            self._tangential_deformation, float(u[2].max()) / self.params.normal_limit_mm
-        )
-
-        # Read-out imperfections; the physics state above stays noiseless.
-        out = np.empty((*shape, 3), np.float32)
-        if rng is not None and self.params.noise_mm > 0.0:
-            noise = rng.standard_normal(out.shape, dtype=np.float32)
-            noise *= np.float32(self.params.noise_mm)
-            np.add(u.transpose(1, 2, 0), noise, out=out, casting="same_kind")
-        else:
-            out[...] = u.transpose(1, 2, 0)
-        if rng is not None and self.params.dropout > 0.0:
-            out[rng.random(shape) < self.params.dropout] = 0.0
-        return out
-
-    def _pressure_field(self, depth: np.ndarray, normal_force: float) -> np.ndarray:
-        """Normal load per taxel (N): proportional to depth, summing to the measured normal force.
-
-        Linear in depth, as for a Winkler bed of gel columns, which is what a thin bonded layer
-        under a blunt indenter approaches; the engine's force sets the scale so the tactile field
-        and the dynamics agree. A contact the engine has not loaded yet (normal_force == 0 with
-        depth > 0, which happens for a frame) falls back to the gel's own column stiffness p_i = E
-        d_i A / T, so the field stays physical rather than vanishing.
-        """
-        normal_force = float(normal_force)
-        if normal_force > 0.0:
-            return depth * (normal_force / float(depth.sum()))
-        return depth * self._fallback_stiffness
-
-    def _stick_slip(
-        self,
-        pressure: np.ndarray,
-        tangential_force: np.ndarray,
-        rel_velocity: np.ndarray,
-        dt: float,
-    ) -> None:
-        """Advances the per-taxel shear memory (complex (rows, cols), N) in place.
-
-        * Stick: a taxel in contact is dragged along by the object, so its shear grows elastically
-          with the relative displacement, s += k_t v dt (k_t = G A / T times the calibration scale).
-        * Slip: the traction cannot leave the friction cone; where |s| > mu p the taxel slips and s
-          is projected back onto |s| = mu p. The cap grows and shrinks with the local pressure.
-        * Release: taxels out of contact carry no traction (p = 0 there, so the cap zeroes them).
-        * Consistency: the memory keeps the spatial pattern, the engine measures the total. The
-          missing net force T_meas - sum(s) is shared among the loaded taxels in proportion to their
-          pressure, then the cone is enforced again (:func:`_share_net_force`; where that re-capping
-          clips taxels, the shared amount is refined so the capped net still matches).
-        """
-        s = self._shear
-        v = rel_velocity
-        kdt = self._k_t * dt
-        s.real += kdt * v[..., 0]
-        s.imag += kdt * v[..., 1]
-        limit = self._mu * pressure
-        _cap(s, limit)
-        t = np.asarray(tangential_force, dtype=np.float64).reshape(2)
-        _share_net_force(s, pressure, limit, complex(t[0], t[1]))
-
-    def _superpose(self, shear: np.ndarray, pressure: np.ndarray) -> np.ndarray:
-        """Instantaneous marker field (3, rows, cols), mm: every loaded taxel's response summed.
-
-        The kernels are translation-invariant on the fixed lattice, so the superposition is a 2-D
-        convolution. FFT path: the transforms are split per axis so that only the nonzero rows of
-        the zero-padded loads are transformed on the way in and only the marker rows on the way out.
-        Dense path (small grids): one (3n x 3n) matrix-vector product with the same kernels.
-        """
-        rows, cols = self._shape
-        loads = self._loads
-        loads[0] = shear.real
-        loads[1] = shear.imag
-        loads[2] = pressure
-        if self.method == "dense":
-            field = (self._dense @ loads.reshape(-1)).reshape(3, rows, cols)
-        else:
-            m, n = self._fft_shape
-            lhat = _fft.fft(_fft.rfft(loads, n=n, axis=-1), n=m, axis=-2)
-            k = self._spectra
-            uhat = k[:, 0] * lhat[0]
-            uhat += k[:, 1] * lhat[1]
-            uhat += k[:, 2] * lhat[2]
-            field = _fft.irfft(_fft.ifft(uhat, axis=-2)[:, :rows], n=n, axis=-1)[..., :cols]
-        return field
-
-    def _decay(self, dt: float) -> float:
-        """exp(-dt / lag_s): the part of the previous field a first-order lag keeps after dt."""
-        lag = self.params.lag_s
-        return math.exp(-dt / lag) if lag > 0.0 else 0.0
-
-    # ---------------------------------------------------------------------------------------------
-    # read-outs of the last update
+        force = np.asarray(tangential_force, dtype=np.float64).reshape(1, 2)
+        return self._bank.update(depth[None], [normal_force], force, rel_velocity[None], dt, rng)[0]
 
     @property
     def deformation(self) -> float:
         """max(max |u_xy| / shear_limit_mm, max u_z / normal_limit_mm) of the noiseless field."""
-        return self._deformation
+        return float(self._bank._deformation[0])
 
     @property
     def tangential_deformation(self) -> float:
         """max |u_xy| / shear_limit_mm of the noiseless lagged field."""
-        return self._tangential_deformation
+        return float(self._bank._tangential_deformation[0])
 
     @property
     def contact_area_fraction(self) -> float:
         """Fraction of taxels with depth > 0 at the last update."""
-        return self._contact_fraction
+        return float(self._bank._contact_fraction[0])
 
     @property
     def pressure(self) -> np.ndarray:
         """(rows, cols) normal load per taxel (N) of the last update."""
-        return self._pressure.copy()
+        return self._bank.pressure[0]
 
     @property
     def shear(self) -> np.ndarray:
         """(rows, cols, 2) shear traction load per taxel (N) of the last update."""
-        return np.stack([self._shear.real, self._shear.imag], axis=-1)
+        return self._bank.shear[0]
 
     @property
     def pitch_scale(self) -> float:
         """Marker pitch factor drawn by the last reset (1.0 = nominal)."""
-        return self._pitch_scale
+        return float(self._bank._pitch_scale[0])
 
     @property
     def rotation_rad(self) -> float:
-        """Marker lattice rotation drawn by the last reset (rad).
-
-        The returned xy displacements are the pad-frame vectors turned by -rotation_rad (the camera
-        measures in the axes of its rotated lattice).
-        """
-        return self._rotation
+        """Marker lattice rotation drawn by the last reset (rad); see GelBank.rotation_rad."""
+        return float(self._bank._rotation[0])
 
 
 def _cap(shear: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -586,43 +700,80 @@ def _cap(shear: np.ndarray, limit: np.ndarray) -> np.ndarray:
 
 
 def _share_net_force(
-    shear: np.ndarray, pressure: np.ndarray, limit: np.ndarray, t_meas: complex
+    shear: np.ndarray,
+    pressure: np.ndarray,
+    limit: np.ndarray,
+    t_meas: np.ndarray,
+    loaded: np.ndarray,
 ) -> None:
-    """Makes the net shear equal the measured force by a pressure-weighted correction, in place.
+    """Makes each pad's net shear equal its measured force by a pressure-weighted correction.
 
-    ``shear`` (complex, Q_x + i Q_y), ``pressure`` and ``limit`` (= mu p) are per taxel, ``t_meas``
-    the measured net tangential force as a complex number.
+    ``shear`` (complex, Q_x + i Q_y), ``pressure`` and ``limit`` (= mu p) are (count, rows, cols),
+    ``t_meas`` the measured net tangential forces as complex numbers (count,), ``loaded`` which pads
+    touch anything. Works in place on ``shear``.
 
     Every loaded taxel receives p_i * lam of correction, lam a 2-vector (complex here), and is then
     capped to its friction cone: s_i = cap_i(s0_i + p_i lam). The first guess lam = (T_meas -
     sum s0) / N is the plain "share the missing force in proportion to pressure" rule, and it is
     exact when the cap clips nothing. When it does clip (taxels already slipping the other way cannot
-    take their share), lam is refined by Newton's method on sum_i cap_i(s0_i + p_i lam) = T_meas.
+    take their share), lam is refined by Newton's method (:func:`_refine_net_force`). If |T_meas| >=
+    mu N no sticking taxel can remain: friction wins and the whole contact slips along the measured
+    force, s_i = mu p_i T_meas / |T_meas| (the limit of the same correction as |lam| grows without
+    bound).
+    """
+    axes = (1, 2)
+    total = pressure.sum(axis=axes)
+    mu_total = limit.sum(axis=axes)
+    t_norm = np.abs(t_meas)
+    gross = loaded & (t_norm >= mu_total)
+    for pad in np.flatnonzero(gross):
+        # Beyond the friction limit: the lam -> infinity end of the family, gross slip with every
+        # taxel on its cone along the measured force (the memory's pattern is wiped out).
+        if t_norm[pad] > 0.0:
+            np.multiply(limit[pad], t_meas[pad] / t_norm[pad], out=shear[pad])
+        else:
+            shear[pad] = 0.0
+    share = loaded & ~gross
+    if not share.any():
+        return
+    s0 = shear.copy()
+    lam = np.zeros(len(t_meas), np.complex128)
+    lam[share] = (t_meas[share] - s0[share].sum(axis=axes)) / total[share]
+    shear += pressure * lam[:, None, None]
+    scale = _cap(shear, limit)
+    slipping = (scale < 1.0) & (limit > 0.0)
+    for pad in np.flatnonzero(share & slipping.any(axis=axes)):
+        _refine_net_force(
+            shear[pad],
+            s0[pad],
+            pressure[pad],
+            limit[pad],
+            complex(t_meas[pad]),
+            complex(lam[pad]),
+            scale[pad],
+            slipping[pad],
+        )
+
+
+def _refine_net_force(
+    shear: np.ndarray,
+    s0: np.ndarray,
+    pressure: np.ndarray,
+    limit: np.ndarray,
+    t_meas: complex,
+    lam: complex,
+    scale: np.ndarray,
+    slipping: np.ndarray,
+) -> None:
+    """Newton refinement of one pad's correction lam so that sum_i cap_i(s0_i + p_i lam) = T_meas.
+
     That map is monotone (the gradient of a convex function of lam), its Jacobian is sum_i p_i (I if
     taxel i sticks, else (mu p_i / |v_i|) (I - n_i n_i^T) with n_i its slip direction), and a few
-    steps with backtracking bring the net within _NET_FORCE_TOL * mu N of the measurement. If
-    |T_meas| >= mu N no sticking taxel can remain: friction wins and the whole contact slips along
-    the measured force, s_i = mu p_i T_meas / |T_meas| (the limit of the same correction as |lam|
-    grows without bound).
+    steps with backtracking bring the net within _NET_FORCE_TOL * mu N of the measurement. Works
+    in place on ``shear`` (= cap(s0 + p lam) with its ``scale`` and ``slipping`` taxels on entry).
     """
     total = float(pressure.sum())
     mu_total = float(limit.sum())
-    t_norm = abs(t_meas)
-    if t_norm >= mu_total:
-        # Beyond the friction limit: the lam -> infinity end of the family, gross slip with every
-        # taxel on its cone along the measured force (the memory's pattern is wiped out).
-        if t_norm > 0.0:
-            np.multiply(limit, t_meas / t_norm, out=shear)
-        else:
-            shear[:] = 0.0
-        return
-    s0 = shear.copy()
-    lam = (t_meas - complex(s0.sum())) / total
-    shear += pressure * lam
-    scale = _cap(shear, limit)
-    slipping = (scale < 1.0) & (limit > 0.0)
-    if not slipping.any():
-        return  # nothing clipped: the net is T_meas exactly
     tol = _NET_FORCE_TOL * mu_total
     resid = t_meas - complex(shear.sum())
     err = abs(resid)

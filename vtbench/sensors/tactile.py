@@ -23,7 +23,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from vtbench.sensors.elastomer import ElastomerModel, GelParams
+from vtbench.sensors.elastomer import GelBank, GelParams
 from vtbench.sensors.specs import TactileSpec
 from vtbench.sim.gripper import GripperNames
 
@@ -126,17 +126,21 @@ class Pad:
         ):
             raise RuntimeError("tactile plate vertices do not map one-to-one onto the marker grid")
         self.flat_index = rows * spec.cols + cols  # vertex i -> position in the (rows*cols) grid
-        self.model = ElastomerModel(gel_params(spec))
-        self._depth = np.zeros(spec.rows * spec.cols)
-        self._vel = np.zeros((spec.rows * spec.cols, 2))
+        # (-y, x) of every taxel on the grid: a unit twist about the pad normal's in-plane velocity.
+        self._spin = np.zeros((spec.rows * spec.cols, 2))
+        self._spin[self.flat_index, 0] = -local[:, 1]
+        self._spin[self.flat_index, 1] = local[:, 0]
+        # Footprint and relative velocity on the (rows * cols) grid; the sensor rebinds these to
+        # its rows of the arrays both pads' gels are updated from.
+        self.depth = np.zeros(spec.rows * spec.cols)
+        self.velocity = np.zeros((spec.rows * spec.cols, 2))
         self._twist = np.zeros(6)
         self.normal_force = 0.0
         self.tangential_force = np.zeros(2)
         self.in_contact = False
         self.contact_body = -1
 
-    def reset(self, rng: np.random.Generator) -> None:
-        self.model.reset(rng)
+    def reset(self) -> None:
         self.normal_force = 0.0
         self.tangential_force[:] = 0.0
         self.in_contact = False
@@ -150,7 +154,7 @@ class Pad:
         ``contacts`` is this step's :class:`ContactForces` (read once for both pads); without it the
         pad reads them itself.
         """
-        self._depth[self.flat_index] = data.sensordata[self.adr : self.adr + self.nvert]
+        self.depth[self.flat_index] = data.sensordata[self.adr : self.adr + self.nvert]
         rot = data.site_xmat[self.site].reshape(3, 3)
         if contacts is None:
             contacts = ContactForces(model, data)
@@ -161,7 +165,7 @@ class Pad:
         self.contact_body = best_body
         self.in_contact = best_body >= 0 and self.normal_force > 1e-4
         if best_body < 0:
-            self._vel[:] = 0.0
+            self.velocity[:] = 0.0
             return
         # Rigid relative twist of the touching body w.r.t. the pad, at the pad origin, pad frame.
         # The taxels lie in the pad's z = 0 plane, so the in-plane velocity at taxel (x, y) is
@@ -171,9 +175,8 @@ class Pad:
         w_p, v_p = self._twist_at(model, data, self.body, origin)
         w = rot.T @ (w_o - w_p)
         v = rot.T @ (v_o - v_p)
-        x, y = self.taxel_local[:, 0], self.taxel_local[:, 1]
-        self._vel[self.flat_index, 0] = v[0] - w[2] * y
-        self._vel[self.flat_index, 1] = v[1] + w[2] * x
+        np.multiply(self._spin, w[2], out=self.velocity)
+        self.velocity += v[:2]
 
     def _twist_at(self, model, data, body: int, point: np.ndarray):
         """Angular velocity and linear velocity at ``point`` of ``body``, world frame."""
@@ -184,17 +187,6 @@ class Pad:
         r = point - data.xpos[body]
         return w, v + np.array(
             [w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]]
-        )
-
-    def update(self, dt: float, rng: np.random.Generator | None) -> np.ndarray:
-        s = self.spec
-        return self.model.update(
-            self._depth.reshape(s.rows, s.cols),
-            self.normal_force,
-            self.tangential_force,
-            self._vel.reshape(s.rows, s.cols, 2),
-            dt,
-            rng,
         )
 
 
@@ -208,6 +200,12 @@ class TactileSensor:
     def __init__(self, model: mujoco.MjModel, spec: TactileSpec, names: GripperNames):
         self.spec = spec
         self.pads = [Pad(model, spec, names, i) for i in range(2)]
+        self.gel = GelBank(gel_params(spec), len(self.pads))
+        n = spec.rows * spec.cols
+        self._depth = np.zeros((len(self.pads), n))
+        self._velocity = np.zeros((len(self.pads), n, 2))
+        for i, pad in enumerate(self.pads):
+            pad.depth, pad.velocity = self._depth[i], self._velocity[i]
         self.period = 1.0 / spec.rate_hz
         shape = (spec.rows, spec.cols, 3)
         self.fields = [np.zeros(shape, np.float32), np.zeros(shape, np.float32)]
@@ -217,8 +215,9 @@ class TactileSensor:
         self.extra_dropout = 0.0
 
     def reset(self, rng: np.random.Generator) -> None:
+        self.gel.reset(rng)
         for pad in self.pads:
-            pad.reset(rng)
+            pad.reset()
         for f in self.fields:
             f[:] = 0.0
         self.stamp = 0.0
@@ -234,7 +233,15 @@ class TactileSensor:
         contacts = ContactForces(model, data)
         for pad in self.pads:
             pad.measure(model, data, contacts)
-        fields = [pad.update(dt, rng) for pad in self.pads]
+        s = self.spec
+        fields = self.gel.update(
+            self._depth.reshape(-1, s.rows, s.cols),
+            [pad.normal_force for pad in self.pads],
+            [pad.tangential_force for pad in self.pads],
+            self._velocity.reshape(-1, s.rows, s.cols, 2),
+            dt,
+            rng,
+        )
         if not publish and time + 1e-9 < self._next_publish:
             return False
         for out, new in zip(self.fields, fields, strict=True):
@@ -249,11 +256,11 @@ class TactileSensor:
 
     @property
     def deformation(self) -> float:
-        return max(p.model.deformation for p in self.pads)
+        return float(self.gel.deformation.max())
 
     @property
     def tangential_deformation(self) -> float:
-        return max(p.model.tangential_deformation for p in self.pads)
+        return float(self.gel.tangential_deformation.max())
 
     @property
     def in_contact(self) -> bool:
@@ -261,7 +268,7 @@ class TactileSensor:
 
     @property
     def contact_area(self) -> float:
-        return max(p.model.contact_area_fraction for p in self.pads)
+        return float(self.gel.contact_area_fraction.max())
 
     @property
     def normal_forces(self) -> tuple[float, float]:
