@@ -275,7 +275,8 @@ def rss_mb() -> float:
 
 
 def memory_growth(env_id: str, episodes: int) -> dict[str, float]:
-    """RSS after creating one env, and growth over ``episodes`` short rendered episodes."""
+    """RSS after creating one env, and growth over ``episodes`` short rendered episodes after a
+    warm-up of five."""
     import gymnasium as gym
 
     gc.collect()
@@ -289,7 +290,8 @@ def memory_growth(env_id: str, episodes: int) -> dict[str, float]:
             if terminated or truncated:
                 break
 
-    episode(0)
+    for ep in range(5):  # warm-up: allocator pools and library caches fill on the first episodes
+        episode(ep)
     warm = rss_mb()
     for ep in range(episodes):
         episode(ep)

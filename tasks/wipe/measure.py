@@ -133,6 +133,50 @@ def measure(episodes: int, settings: str, objects, embodiment: str, sensor: str)
     return {"rows": rows, "embodiment": embodiment, "sensor": sensor, "episodes": episodes}
 
 
+def grip_damping_study(dampings: list[float], episodes: int) -> str:
+    """The grasp's frictional damping against its cost: tool creep versus constraint-solver time.
+
+    The handle-pad contact pairs carry ``GRIP_SOLREF_FRICTION`` (damping 1000 1/s) so that the held
+    tool does not creep through the grip; it is also what makes MuJoCo's solver take many
+    line-search evaluations per substep. For each damping (0 = the pairs' own solref), runs the
+    expert on the representative object (O setting) and reports success, the largest slip of the
+    tool in the grasp (``info["tool_slip_mm"]``) and MuJoCo's constraint-solver time per substep.
+    """
+    import mujoco
+
+    lines = [
+        "| friction damping (1/s) | success | max tool slip (mm) | solver time per substep (us) |",
+        "| --- | --- | --- | --- |",
+    ]
+    timer = int(mujoco.mjtTimer.mjTIMER_CONSTRAINT)
+    for damping in dampings:
+        env = gym.make("VT-Wipe-v0", object=REPRESENTATIVE, obs_mode="tactile", privileged=True)
+        model, data = env.unwrapped.model, env.unwrapped.data
+        for i in range(model.npair):
+            if model.pair(i).name.startswith("wipe/grip_"):
+                model.pair_solreffriction[i] = [-1.0, -damping] if damping > 0 else [0.0, 0.0]
+        expert = env.unwrapped.task.expert()
+        wins, slip, solver_s, substeps = 0, 0.0, 0.0, 0
+        for i in range(episodes):
+            seed = object_seed(REPRESENTATIVE, i)
+            obs, _ = env.reset(seed=seed)
+            expert.reset(episode_spec(env), seed)
+            data.timer[timer].duration, data.timer[timer].number = 0.0, 0
+            done = False
+            while not done:
+                obs, _, terminated, truncated, info = env.step(expert.act(obs))
+                slip = max(slip, info["tool_slip_mm"])
+                done = terminated or truncated
+            wins += bool(info["success"])
+            solver_s += data.timer[timer].duration
+            substeps += data.timer[timer].number
+        env.close()
+        lines.append(
+            f"| {damping:g} | {wins}/{episodes} | {slip:.2f} | {solver_s / substeps * 1e6:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def report(result: dict) -> str:
     lines = [
         "| setting | object | height offset | success | 95% CI | mean progress | failures |",
@@ -186,7 +230,16 @@ def main(argv=None):
     p.add_argument("--embodiment", default="xarm7")
     p.add_argument("--sensor", default="xense")
     p.add_argument("--json", default=None, help="write per-episode records here")
+    p.add_argument(
+        "--grip-damping",
+        default="",
+        help="comma-separated grasp friction dampings (1/s): run the creep/solver-cost study instead",
+    )
     args = p.parse_args(argv)
+    if args.grip_damping:
+        dampings = [float(d) for d in args.grip_damping.split(",")]
+        print(grip_damping_study(dampings, args.episodes))
+        return
     objects = [o for o in args.objects.split(",") if o]
     unknown = [o for o in objects if o not in OBJECTS]
     if unknown:

@@ -2,7 +2,8 @@
 
 Composed with MuJoCo's MjSpec. The world frame has its origin on the table top at the centre of the
 workspace; +x points away from the robot base, +z up. Shadows are off (MuJoCo's default 4096 shadow
-map makes software rendering about 30x slower) and the offscreen buffer fits 640 x 480 frames.
+map makes software rendering about 30x slower), round primitives are tessellated coarser than
+MuJoCo's default, and the offscreen buffer fits 640 x 480 frames.
 """
 
 from __future__ import annotations
@@ -41,6 +42,11 @@ def new_arena(physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjSpec:
     spec.option.impratio = physics.impratio
     spec.option.noslip_iterations = 0
     spec.visual.quality.shadowsize = 0
+    # Round primitives (capsules, cylinders, spheres) tessellated at 16 x 8 instead of MuJoCo's
+    # 28 x 16: still smooth at the 96-224 px the cameras render, and a third of the triangles, which
+    # is what software rendering pays for (a peel scene of 30 capsules: 15 -> 6 ms per frame).
+    spec.visual.quality.numslices = 16
+    spec.visual.quality.numstacks = 8
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
