@@ -46,6 +46,9 @@ def gel_params(spec: TactileSpec) -> GelParams:
     )
 
 
+_COMPONENTS = np.arange(3)
+
+
 class ContactForces:
     """This step's active contacts and their forces in the contact frames, read once per step.
 
@@ -64,10 +67,12 @@ class ContactForces:
         if n == 0:
             return
         if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+            if data.nefc == 0:  # no active constraint rows: every contact force is zero
+                return
             adr, dim = con.efc_address[:n], con.dim[:n]
-            for k in range(3):
-                rows = (adr >= 0) & (dim > k)
-                self.force[rows, k] = data.efc_force[adr[rows] + k]
+            rows = adr[:, None] + _COMPONENTS  # efc rows of normal, tangent 1, tangent 2
+            valid = (adr[:, None] >= 0) & (dim[:, None] > _COMPONENTS)
+            np.copyto(self.force, data.efc_force[np.where(valid, rows, 0)], where=valid)
         else:
             f6 = np.zeros(6)
             for i in range(n):
