@@ -3,9 +3,9 @@
     python -m vtbench.tasks.assembly.measure --episodes 20
 
 Settings (the paper's protocols): O, every evaluation object at training heights; G, every
-evaluation object at each unseen height; P, the representative object with the port displaced
-2 cm up or down (VerticalDisplacement over 0.25 s) 30 control steps after the plug first touches
-the port. Seeds start at 1_000_000 + 1000 * object_index (+100 per G height, +500 for P) so they
+evaluation object at each unseen height; P, the representative object (or ``--p-objects``) with
+the port displaced 2 cm up or down (VerticalDisplacement over 0.25 s) 30 control steps after the
+plug first touches the port. Seeds start at 1_000_000 + 1000 * object_index (+100 per G height, +500 for P) so they
 never collide with evaluation seeds.
 """
 
@@ -107,6 +107,13 @@ def main(argv=None):
     ap.add_argument("--sensor", default="xense")
     ap.add_argument("--settings", nargs="+", default=["O", "G", "P"], choices=["O", "G", "P"])
     ap.add_argument("--json", default=None, help="write the summaries (and per-episode rows) here")
+    ap.add_argument(
+        "--p-objects",
+        nargs="+",
+        default=[P_OBJECT],
+        choices=list(EVAL_OBJECTS),
+        help="objects of the P setting (default: the representative one)",
+    )
     args = ap.parse_args(argv)
 
     rows, all_areas, out = [], [], {"summaries": [], "episodes": []}
@@ -121,12 +128,10 @@ def main(argv=None):
                 cells.append(
                     (f"G {obj} h={h:.2f}", obj, h, None, 1_000_000 + 1000 * i + 100 * (j + 1))
                 )
-    if "P" in args.settings:
-        i = EVAL_OBJECTS.index(P_OBJECT)
+    for obj in args.p_objects if "P" in args.settings else []:
+        i = EVAL_OBJECTS.index(obj)
         for j, d in enumerate(("up", "down")):
-            cells.append(
-                (f"P {P_OBJECT} {d}", P_OBJECT, None, d, 1_000_000 + 1000 * i + 500 + 100 * j)
-            )
+            cells.append((f"P {obj} {d}", obj, None, d, 1_000_000 + 1000 * i + 500 + 100 * j))
     for name, obj, height, perturb, seed0 in cells:
         env = gym.make("VT-Assembly-v0", object=obj, height_offset=height, **kw)
         expert = env.unwrapped.task.expert()
