@@ -130,8 +130,10 @@ def test_multirate_streams(env_id):
     np.testing.assert_allclose(stamps[:, 0], dt * np.arange(1, 13), atol=1e-6)
     rgb_steps = np.unique(np.round(stamps[:, 2] / dt).astype(int))
     assert np.all(rgb_steps % 4 == 0)
-    tactile_period = np.diff(np.unique(stamps[:, 1]))
-    assert np.all(tactile_period >= 1 / 25 - 1e-6)  # gelsight_mini publishes at 25 Hz
+    # gelsight_mini publishes 25 fields a second, at the first control step of each 1/25 s slot:
+    # over these 0.2 s five new fields, two or three control steps apart.
+    tactile_steps = np.unique(np.round(stamps[:, 1] / dt).astype(int))
+    assert tactile_steps.tolist() == [0, 3, 5, 8, 10, 12]  # 0: the reset field, held
     env.close()
 
 

@@ -69,8 +69,10 @@ def test_rerender_with_another_sensor_and_camera(probe_dataset, tmp_path):
         assert new.n_steps == n
         assert new.attrs["sensor_spec"]["name"] == "gelsight_mini"
         assert new.streams["tactile_left"].data.shape[1:] == (9, 7, 3)
-        # 25 Hz on the 60 Hz control grid: a field every third step.
-        assert np.all(np.diff(new.streams["tactile_left"].step) == 3)
+        # 25 Hz on the 60 Hz control grid: fields two or three steps apart, 25 a second.
+        steps = new.streams["tactile_left"].step
+        assert set(np.diff(steps).tolist()) <= {2, 3}
+        assert len(steps) == store.expected_publications(n, 1 / 60, 25.0)
         assert new.streams["rgb_wrist"].data.shape[1:] == (48, 48, 3)
         assert len(new.streams["rgb_wrist"]) == len(src.streams["rgb_wrist"])
         assert np.array_equal(new.streams["action"].data, src.streams["action"].data)

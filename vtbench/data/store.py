@@ -65,6 +65,8 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.sensors.specs import TIME_EPS, next_publication
+
 FORMAT = "vtbench-episode"
 SCHEMA_VERSION = 1
 EPISODE_SUFFIX = ".h5"
@@ -716,17 +718,17 @@ class VerifyReport:
 def expected_publications(n_steps: int, dt: float, rate_hz: float) -> int:
     """How many fields a sensor of ``rate_hz`` publishes over ``n_steps`` control steps.
 
-    The sensor publishes at reset and then at the first control step at least one period after
-    its previous publication, so its effective rate is quantised to the control grid (a 25 Hz
-    GelSight Mini on a 60 Hz loop publishes every third step, 20 Hz).
+    The sensor publishes at reset and then at the first control step at or after each time of its
+    grid k / rate_hz (:func:`vtbench.sensors.specs.next_publication`), so its mean rate is the
+    spec's (a 25 Hz GelSight Mini on a 60 Hz loop: 25 fields a second, two or three steps apart).
     """
     period = 1.0 / rate_hz
-    count, next_publish = 1, period
+    count, next_publish = 1, next_publication(0.0, period)
     for k in range(1, n_steps + 1):
         t = k * dt
-        if t + 1e-9 >= next_publish:
+        if t + TIME_EPS >= next_publish:
             count += 1
-            next_publish = t + period
+            next_publish = next_publication(t, period)
     return count
 
 

@@ -8,6 +8,7 @@ The pad geometry of the gripper is derived from the spec, so a denser sensor is 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from vtbench.core.errors import unknown_name
@@ -60,6 +61,19 @@ SENSORS: dict[str, TactileSpec] = {
     # Tac3D-A1: dense 20 x 20 3-D displacement at 30 Hz.
     "tac3d": TactileSpec("tac3d", rows=20, cols=20, pitch_m=0.001, rate_hz=30.0),
 }
+
+
+TIME_EPS = 1e-9  # control-step times are sums of 1 / control_hz: compare them with a tolerance
+
+
+def next_publication(published_at: float, period: float) -> float:
+    """The first time on a sensor's grid k * period after a publication at ``published_at``.
+
+    Sensors publish at the first control step at or after each grid time. Anchoring to the grid
+    (rather than to ``published_at + period``) keeps the mean rate at the spec's rate when the
+    period is not a multiple of the control step.
+    """
+    return (math.floor((published_at + TIME_EPS) / period) + 1) * period
 
 
 def get_sensor(name: str | TactileSpec) -> TactileSpec:

@@ -14,8 +14,10 @@ Per control step (never per physics substep) and per pad:
 4. The elastomer model (``vtbench.sensors.elastomer``) turns these into the marker displacement field
    with stick-slip memory, half-space superposition, viscoelastic lag, noise and dropout.
 
-The sensor publishes at its spec's rate: between publications the observation holds the last field,
-with its timestamp. The physics (and so the damage rule) is updated every control step.
+The sensor publishes at its spec's rate, on the grid k / rate_hz: at the first control step at or
+after each grid time (:func:`vtbench.sensors.specs.next_publication`), so a 25 Hz GelSight Mini on the 60 Hz loop publishes
+25 fields a second, two or three control steps apart. Between publications the observation holds the
+last field, with its timestamp. The physics (and so the damage rule) is updated every control step.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import mujoco
 import numpy as np
 
 from vtbench.sensors.elastomer import GelBank, GelParams
-from vtbench.sensors.specs import TactileSpec
+from vtbench.sensors.specs import TIME_EPS, TactileSpec, next_publication
 from vtbench.sim.gripper import GripperNames
 
 
@@ -247,7 +249,7 @@ class TactileSensor:
             dt,
             rng,
         )
-        if not publish and time + 1e-9 < self._next_publish:
+        if not publish and time + TIME_EPS < self._next_publish:
             return False
         for out, new in zip(self.fields, fields, strict=True):
             out[:] = new
@@ -256,7 +258,7 @@ class TactileSensor:
                 lost = rng.random(out.shape[:2]) < self.extra_dropout
                 out[lost] = 0.0
         self.stamp = time
-        self._next_publish = time + self.period
+        self._next_publish = next_publication(time, self.period)
         return True
 
     @property
