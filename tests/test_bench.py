@@ -6,14 +6,17 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import vtbench
 from vtbench.bench import ExpertReplay, RandomMotions, interleaved_steps_per_s
 
+CASES = [(env_id, "state") for env_id in vtbench.env_ids()] + [("VT-Probe-v0", "rgb_tactile")]
 
-@pytest.mark.parametrize("obs_mode", ["state", "rgb_tactile"])
-def test_expert_replay_reproduces_the_recorded_episode(obs_mode):
-    workload = ExpertReplay("VT-Probe-v0", steps=1)
+
+@pytest.mark.parametrize(("env_id", "obs_mode"), CASES)
+def test_expert_replay_reproduces_the_recorded_episode(env_id, obs_mode):
+    workload = ExpertReplay(env_id, steps=1)
     _, actions = workload.episodes[0]
-    env = gym.make("VT-Probe-v0", obs_mode=obs_mode, image_size=64)
+    env = gym.make(env_id, obs_mode=obs_mode, image_size=64)
     workload.start(env, 0)
     for t in range(len(actions)):
         *_, terminated, truncated, info = env.step(workload.action(env, t))
