@@ -16,7 +16,6 @@ per episode, and with ``--bench`` the env's steps/s beside VT-Probe-v0's (obs_mo
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 
@@ -26,6 +25,7 @@ import numpy as np
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.eval.tables import wilson_interval
 
 from .objects import EVAL_OBJECTS, OBJECTS
 
@@ -62,16 +62,6 @@ def run_episode(env, expert, seed: int) -> dict:
     }
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    den = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / den
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, c - h), min(1.0, c + h)
-
-
 def measure(objects, settings, episodes, env_kwargs) -> dict:
     results = {}
     for obj in objects:
@@ -104,7 +94,7 @@ def report(results, episodes) -> None:
         for s in settings:
             cell = results[(obj, s)]
             k = sum(r["success"] for r in cell)
-            lo, hi = wilson(k, len(cell))
+            lo, hi = wilson_interval(k, len(cell))
             row.append(f"{k / len(cell):.2f} ({k}/{len(cell)}, {lo:.2f}-{hi:.2f})")
         print(f"| {obj} | " + " | ".join(row) + " |")
     fails: dict[str, int] = {}

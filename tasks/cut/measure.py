@@ -25,7 +25,6 @@ VT-Probe-v0 (obs_mode "tactile") in the same process.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 from collections import Counter
@@ -36,6 +35,7 @@ from vtbench.tasks.cut.task import EVAL_OBJECTS
 
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
+from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
 SEED_BASE = 1_000_000
@@ -43,16 +43,6 @@ P_OBJECT = "cucumber"
 P_AT_FRACTION = 0.3
 CUT_CONTACT_N = 0.5
 DROP_WINDOW = 30
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
 
 
 def run_episode(env, expert, seed: int, perturb: str | None = None, trigger: str = "cut") -> dict:
@@ -151,7 +141,7 @@ def report(rows) -> None:
     for row in rows:
         res = row["results"]
         k, n = sum(r["success"] for r in res), len(res)
-        lo, hi = wilson(k, n)
+        lo, hi = wilson_interval(k, n)
         fails = Counter(r["fail"] for r in res if not r["success"])
         extra = ""
         if row["setting"].startswith("P"):

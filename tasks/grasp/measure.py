@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import math
 import os
 import time
 
@@ -25,17 +24,9 @@ from vtbench.tasks.grasp.task import EVAL_FRUITS, FRUITS
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.errors import unknown_name
+from vtbench.eval.tables import wilson_interval
 
 SEED_BASE = 1_000_000
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def run_episode(env, expert, seed: int) -> dict:
@@ -100,7 +91,7 @@ def report(results: dict, embodiment: str, sensor: str) -> str:
     for name, res in results.items():
         eps = res["episodes"]
         n, s = len(eps), sum(e["success"] for e in eps)
-        lo, hi = wilson(s, n)
+        lo, hi = wilson_interval(s, n)
         fails = collections.Counter(e["fail"] for e in eps if not e["success"])
         fail_txt = ", ".join(f"{k} {v}" for k, v in sorted(fails.items())) or "-"
         steps = sum(e["steps"] for e in eps)

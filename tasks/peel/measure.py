@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from collections import Counter
 
@@ -33,22 +32,13 @@ from vtbench.tasks.peel.task import PeelTask
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
 SEED_BASE = 1_000_000
 OFFSETS = {"O": 0, "G0": 200, "G1": 400, "P": 600}
 P_DISTANCE_M = 0.02
 P_DURATION_S = 0.1
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
 
 
 def make_env(obj: str, height_offset=None, embodiment="xarm7", sensor="xense"):
@@ -125,7 +115,7 @@ def run_cell(obj, episodes, offset, height=None, perturb=False, **env_kw) -> lis
 def summarise(records: list[dict]) -> dict:
     n = len(records)
     k = sum(r["success"] for r in records)
-    lo, hi = wilson(k, n)
+    lo, hi = wilson_interval(k, n)
     fails = Counter(r["fail"] for r in records if r["fail"])
     return {
         "n": n,

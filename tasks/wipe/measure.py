@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
 from collections import Counter
@@ -31,6 +30,7 @@ from vtbench.tasks.wipe.objects import EVAL_OBJECTS, OBJECTS
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
 REPRESENTATIVE = "vase_white"
@@ -39,16 +39,6 @@ SEED_BASE = 1_000_000
 
 def object_seed(name: str, episode: int) -> int:
     return SEED_BASE + 1000 * list(OBJECTS).index(name) + episode
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
 
 
 def run_episode(env, expert, seed: int, perturb: str | None = None) -> dict:
@@ -187,7 +177,7 @@ def report(result: dict) -> str:
         eps = r["episodes"]
         all_eps += eps
         k, n = sum(e["success"] for e in eps), len(eps)
-        lo, hi = wilson(k, n)
+        lo, hi = wilson_interval(k, n)
         fails = Counter(e["fail"] for e in eps if not e["success"])
         h = "train (0-2 cm)" if r["height_offset"] is None else f"{100 * r['height_offset']:.0f} cm"
         if r["setting"] == "P":
