@@ -7,20 +7,21 @@ unpickling anything (a truncated or byte-flipped file raises :class:`CheckpointE
 ``ValueError`` naming the file and what is wrong) and then loads with
 ``torch.load(..., weights_only=True)``: tensors, containers and primitives only, so a pickle whose
 objects run code on load (``__reduce__``) is refused even when its sidecar matches.
-:func:`checkpoint_hash` is the sha256 recorded for provenance (the same value as
-``vtbench.agents.registry.checkpoint_hash`` of the file).
+:func:`checkpoint_hash` (``vtbench.agents.registry.checkpoint_hash``) is the sha256 of the file's
+bytes, the value recorded for provenance.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import pickle
 import secrets
 from pathlib import Path
 from typing import Any
+
+from vtbench.agents.registry import checkpoint_hash
 
 FORMAT = 1
 SIDECAR_SUFFIX = ".sha256"
@@ -33,15 +34,6 @@ class CheckpointError(ValueError):
 def sidecar_path(path: str | Path) -> Path:
     path = Path(path)
     return path.with_name(path.name + SIDECAR_SUFFIX)
-
-
-def checkpoint_hash(path: str | Path) -> str:
-    """sha256 (hex) of the checkpoint file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _write_atomic(path: Path, write) -> None:

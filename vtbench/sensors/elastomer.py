@@ -450,7 +450,7 @@ class GelBank:
         if not loaded.any():
             # Nothing touches: no load, the gels spring back (through the lag).
             self._shear[:] = 0.0
-            self._pressure = np.zeros(shape)
+            self._pressure.fill(0.0)
             if u.any():
                 u *= self._decay(dt)
         else:
@@ -638,7 +638,7 @@ class ElastomerModel:
             dt: seconds since the previous update.
             rng: noise source; None gives the noiseless field.
         """
-        shape = self._bank._shape
+        shape = (self.params.rows, self.params.cols)
         depth = np.asarray(depth, dtype=np.float64)
         rel_velocity = np.asarray(rel_velocity, dtype=np.float64)
         if depth.shape != shape or rel_velocity.shape != (*shape, 2):
@@ -652,17 +652,17 @@ class ElastomerModel:
     @property
     def deformation(self) -> float:
         """max(max |u_xy| / shear_limit_mm, max u_z / normal_limit_mm) of the noiseless field."""
-        return float(self._bank._deformation[0])
+        return float(self._bank.deformation[0])
 
     @property
     def tangential_deformation(self) -> float:
         """max |u_xy| / shear_limit_mm of the noiseless lagged field."""
-        return float(self._bank._tangential_deformation[0])
+        return float(self._bank.tangential_deformation[0])
 
     @property
     def contact_area_fraction(self) -> float:
         """Fraction of taxels with depth > 0 at the last update."""
-        return float(self._bank._contact_fraction[0])
+        return float(self._bank.contact_area_fraction[0])
 
     @property
     def pressure(self) -> np.ndarray:
@@ -677,12 +677,12 @@ class ElastomerModel:
     @property
     def pitch_scale(self) -> float:
         """Marker pitch factor drawn by the last reset (1.0 = nominal)."""
-        return float(self._bank._pitch_scale[0])
+        return float(self._bank.pitch_scale[0])
 
     @property
     def rotation_rad(self) -> float:
         """Marker lattice rotation drawn by the last reset (rad); see GelBank.rotation_rad."""
-        return float(self._bank._rotation[0])
+        return float(self._bank.rotation_rad[0])
 
 
 def _cap(shear: np.ndarray, limit: np.ndarray) -> np.ndarray:

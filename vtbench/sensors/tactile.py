@@ -153,18 +153,13 @@ class Pad:
         self.in_contact = False
         self.contact_body = -1
 
-    def measure(
-        self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactForces | None = None
-    ) -> None:
+    def measure(self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactForces) -> None:
         """Reads footprint, net contact force and relative velocity for this control step.
 
-        ``contacts`` is this step's :class:`ContactForces` (read once for both pads); without it the
-        pad reads them itself.
+        ``contacts`` is this step's :class:`ContactForces`, read once for both pads.
         """
         self.depth[self.flat_index] = data.sensordata[self.adr : self.adr + self.nvert]
         rot = data.site_xmat[self.site].reshape(3, 3)
-        if contacts is None:
-            contacts = ContactForces(model, data)
         force_world, best_body = contacts.on_geom(model, self.gel_geom)
         f_pad = rot.T @ force_world
         self.normal_force = max(0.0, -f_pad[2])
@@ -220,9 +215,18 @@ class TactileSensor:
         self._next_publish = 0.0
         self.extra_noise_mm = 0.0
         self.extra_dropout = 0.0
+        self._read_gel()
+
+    def _read_gel(self) -> None:
+        """The larger of the two pads' read-outs of the last gel update, read once per step (the
+        env, the damage rule and the info dict all use them)."""
+        self.deformation = float(self.gel.deformation.max())
+        self.tangential_deformation = float(self.gel.tangential_deformation.max())
+        self.contact_area = float(self.gel.contact_area_fraction.max())
 
     def reset(self, rng: np.random.Generator) -> None:
         self.gel.reset(rng)
+        self._read_gel()
         for pad in self.pads:
             pad.reset()
         for f in self.fields:
@@ -249,6 +253,7 @@ class TactileSensor:
             dt,
             rng,
         )
+        self._read_gel()
         if not publish and time + TIME_EPS < self._next_publish:
             return False
         for out, new in zip(self.fields, fields, strict=True):
@@ -262,20 +267,8 @@ class TactileSensor:
         return True
 
     @property
-    def deformation(self) -> float:
-        return float(self.gel.deformation.max())
-
-    @property
-    def tangential_deformation(self) -> float:
-        return float(self.gel.tangential_deformation.max())
-
-    @property
     def in_contact(self) -> bool:
         return any(p.in_contact for p in self.pads)
-
-    @property
-    def contact_area(self) -> float:
-        return float(self.gel.contact_area_fraction.max())
 
     @property
     def normal_forces(self) -> tuple[float, float]:
