@@ -25,6 +25,7 @@ import numpy as np
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.data.stats import decile_shares
 from vtbench.eval.tables import wilson_interval
 
 from .objects import EVAL_OBJECTS, OBJECTS
@@ -131,8 +132,7 @@ def report(results, episodes) -> None:
 
 
 def _deciles(areas: np.ndarray) -> str:
-    hist = np.histogram(np.clip(areas, 0.0, 0.9999), bins=10, range=(0.0, 1.0))[0]
-    hist = hist / max(1, len(areas))
+    hist = decile_shares(areas)
     return " ".join(f"{10 * i}-{10 * i + 10}%:{h:.2f}" for i, h in enumerate(hist))
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.data.stats import decile_shares
 
 from .objects import EVAL_OBJECTS
 
@@ -165,8 +166,7 @@ def main(argv=None):
         )
     if all_areas:
         a = np.asarray(all_areas)
-        hist, _ = np.histogram(np.clip(a, 0, 1), bins=np.linspace(0, 1, 11))
-        frac = hist / hist.sum()
+        frac = decile_shares(a)
         print("\ncontact area (fraction of the pad) over contact steps, by decile:")
         print(" ".join(f"{10 * k}-{10 * (k + 1)}%: {f:.2f}" for k, f in enumerate(frac)))
         print(f"mean {a.mean():.3f}, median {np.median(a):.3f}")

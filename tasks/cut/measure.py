@@ -35,6 +35,7 @@ from vtbench.tasks.cut.task import EVAL_OBJECTS
 
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
+from vtbench.data.stats import decile_shares
 from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
@@ -166,8 +167,7 @@ def report(rows) -> None:
         f"{cut.std():.2f}"
     )
     areas = np.concatenate([r["areas"] for r in all_res]) if all_res else np.zeros(0)
-    hist, _ = np.histogram(np.clip(areas, 0, 0.9999), bins=10, range=(0, 1))
-    frac = hist / max(1, hist.sum())
+    frac = decile_shares(areas)
     print("  contact area by decile (share of contact steps):")
     print("   " + " ".join(f"{10 * i}-{10 * i + 10}%:{f:.2f}" for i, f in enumerate(frac)))
 

@@ -24,6 +24,7 @@ from vtbench.tasks.grasp.task import EVAL_FRUITS, FRUITS
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.errors import unknown_name
+from vtbench.data.stats import decile_shares
 from vtbench.eval.tables import wilson_interval
 
 SEED_BASE = 1_000_000
@@ -115,8 +116,7 @@ def report(results: dict, embodiment: str, sensor: str) -> str:
     rows = [(n, [a for e in r["episodes"] for a in e["areas"]]) for n, r in results.items()]
     rows.append(("all", all_areas))
     for name, areas in rows:
-        hist = np.histogram(np.clip(areas, 0, 0.999), bins=10, range=(0, 1))[0]
-        frac = hist / max(1, len(areas))
+        frac = decile_shares(areas)
         lines.append(f"| {name} | " + " | ".join(f"{f:.2f}" for f in frac) + " |")
     lines.append("")
     lines.append(

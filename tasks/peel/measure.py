@@ -32,6 +32,7 @@ from vtbench.tasks.peel.task import PeelTask
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.data.stats import decile_shares
 from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
@@ -238,8 +239,7 @@ def main(argv=None) -> None:
         f"Blade-on-skin ratio (info['blade_contact'], O episodes): {br.mean():.2f} +- {br.std():.2f}"
     )
     areas = np.concatenate([r["areas"] for r in o_recs]) if o_recs else np.zeros(0)
-    hist, _ = np.histogram(np.clip(areas, 0, 0.9999), bins=10, range=(0, 1))
-    frac = hist / max(1, hist.sum())
+    frac = decile_shares(areas)
     print(
         "Contact area by decile of the pad (O contact steps; paper: surface tasks peak at 70-90%):"
     )

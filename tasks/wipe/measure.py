@@ -30,6 +30,7 @@ from vtbench.tasks.wipe.objects import EVAL_OBJECTS, OBJECTS
 import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.task import UNSEEN_HEIGHTS
+from vtbench.data.stats import decile_shares
 from vtbench.eval.tables import wilson_interval
 from vtbench.perturb import VerticalDisplacement
 
@@ -191,7 +192,7 @@ def report(result: dict) -> str:
     contact = sum(e["contact_steps"] for e in all_eps)
     surface = sum(e["surface_steps"] for e in all_eps)
     areas = np.concatenate([e["areas"] for e in all_eps if e["areas"]]) if all_eps else []
-    hist = np.histogram(np.clip(areas, 0, 0.9999), bins=10, range=(0, 1))[0] / max(1, len(areas))
+    hist = decile_shares(areas)
     peak_pad = [e["peak_pad_force"] for e in all_eps]
     peak_surf = [e["peak_surface_force"] for e in all_eps]
     max_def = [e["max_deformation"] for e in all_eps]

@@ -56,6 +56,21 @@ WINDOW = 4
 POOL = (5, 4)
 
 
+def decile_counts(values) -> np.ndarray:
+    """How many of ``values`` (fractions, clipped to [0, 1]) fall in each tenth of [0, 1].
+
+    The contact-area and force-intensity statistics of the paper are shares of in-contact steps
+    per decile; a value of exactly 1 counts in the top decile.
+    """
+    return np.histogram(np.clip(np.asarray(values, float), 0.0, 1.0), DECILES)[0]
+
+
+def decile_shares(values) -> np.ndarray:
+    """:func:`decile_counts` as fractions of the number of values (zeros for none)."""
+    counts = decile_counts(values)
+    return counts / max(1, int(counts.sum()))
+
+
 def find_datasets(paths) -> list[Path]:
     """Dataset roots (folders with an ``episodes/`` folder) at or below each path (depth <= 3)."""
     found: list[Path] = []
@@ -139,8 +154,8 @@ def compute_statistics(paths, windows_per_episode: int = 8, seed: int = 0) -> di
                 f["steps"] += int(contact.size)
                 f["contact_steps"] += int(contact.sum())
                 if contact.any():
-                    f["area"] += np.histogram(np.clip(area[contact], 0, 1), DECILES)[0]
-                    f["force"] += np.histogram(np.clip(force[contact], 0, 1), DECILES)[0]
+                    f["area"] += decile_counts(area[contact])
+                    f["force"] += decile_counts(force[contact])
                     steps = np.flatnonzero(contact) + 1
                     steps = steps[steps >= WINDOW - 1]
                     if steps.size and ef.has("tactile_left"):
