@@ -171,19 +171,18 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
     partial = _slot_files(out)
     assert 1 <= len(partial) < 6, "the kill should land mid-collection"
     first = {f: store.sha256_file(out / f) for f in partial}
-    summary = C.collect(
-        C.CollectConfig(
-            task="probe",
-            out=str(out),
-            objects="box,sphere",
-            episodes=3,
-            image_size=32,
-            max_attempts=10,
-            obs_mode="tactile",
-            progress=False,
-            label=False,
-        )
+    resume = C.CollectConfig(
+        task="probe",
+        out=str(out),
+        objects="box,sphere",
+        episodes=3,
+        image_size=32,
+        max_attempts=10,
+        obs_mode="tactile",
+        progress=False,
+        label=False,
     )
+    summary = C.collect(resume)
     files = _slot_files(out)
     expected = [f"episodes/{o}/xarm7/{i:05d}.h5" for o in ("box", "sphere") for i in range(3)]
     assert files == expected  # nothing lost, nothing duplicated
@@ -195,19 +194,7 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
     assert not store.temp_files(out)
     assert store.verify_dataset(out).passed
     # Running again does nothing.
-    again = C.collect(
-        C.CollectConfig(
-            task="probe",
-            out=str(out),
-            objects="box,sphere",
-            episodes=3,
-            image_size=32,
-            max_attempts=10,
-            obs_mode="tactile",
-            progress=False,
-            label=False,
-        )
-    )
+    again = C.collect(resume)
     assert again.new == 0 and again.already_done == 6
 
 

@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 import warnings
 
@@ -145,28 +144,10 @@ def test_partial_runs_with_limit(short_worklist, tmp_path):
     assert second.new_records == 2 and len(second.records) == 4
 
 
-def test_killed_process_backend_run_resumes(local_run, tiny_worklist, tmp_path):
+def test_killed_process_backend_run_resumes(local_run, tiny_worklist, tmp_path, evaluate_cmd):
     """SIGKILL a `vtbench evaluate --backend process` run mid-way, then resume it."""
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-c",
-        "from vtbench.cli import main; raise SystemExit(main())",
-        "evaluate",
-        "--agent",
-        "expert",
-        "--protocol",
-        "quick",
-        "--tasks",
-        "probe",
-        "--backend",
-        "process",
-        "--workers",
-        "2",
-        "--out",
-        str(out),
-        "--no-progress",
-    ]
+    cmd = evaluate_cmd(out, "process")
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
     )

@@ -102,27 +102,6 @@ def test_dying_worker_is_retried_once_then_recorded_as_an_error(tmp_path):
     assert results["complete"] and results["episodes"] == len(wl.items)
 
 
-def _evaluate_cmd(out, backend: str, *extra: str) -> list[str]:
-    return [
-        *CLI,
-        "evaluate",
-        "--agent",
-        "expert",
-        "--protocol",
-        "quick",
-        "--tasks",
-        "probe",
-        "--backend",
-        backend,
-        "--workers",
-        "2" if backend == "process" else "1",
-        "--out",
-        str(out),
-        "--no-progress",
-        *extra,
-    ]
-
-
 def _episode_keys(path) -> list[str]:
     lines = path.read_bytes().split(b"\n")
     assert lines[-1] == b"", "the records file ends with a torn line"
@@ -134,12 +113,12 @@ def _episode_keys(path) -> list[str]:
 @pytest.mark.parametrize(
     ("backend", "sig"), [("process", signal.SIGTERM), ("local", signal.SIGINT)]
 )
-def test_signal_stops_evaluate_cleanly_and_resume_completes(tmp_path, backend, sig):
+def test_signal_stops_evaluate_cleanly_and_resume_completes(tmp_path, backend, sig, evaluate_cmd):
     out = tmp_path / "run"
     path = out / RECORDS_FILE
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(
-        _evaluate_cmd(out, backend),
+        evaluate_cmd(out, backend),
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -167,7 +146,7 @@ def test_signal_stops_evaluate_cleanly_and_resume_completes(tmp_path, backend, s
     assert not (out / "results.json").exists()
     _, recs_before = read_records(path)
     done = subprocess.run(
-        _evaluate_cmd(out, backend, "--resume"), env=env, capture_output=True, text=True
+        evaluate_cmd(out, backend, "--resume"), env=env, capture_output=True, text=True
     )
     assert done.returncode == 0, done.stderr[-2000:]
     keys = _episode_keys(path)
