@@ -317,7 +317,6 @@ class AssemblyTask(Task):
         self._state, self._state_time = None, -1.0
         cfg = GripperConfig() if scene is None else scene.embodiment.gripper_config
         self.max_opening = cfg.max_opening_m
-        self._f6 = np.zeros(6)
 
     # -- episode ---------------------------------------------------------------------------------
     def initial_tcp(self, rng):
@@ -390,25 +389,17 @@ class AssemblyTask(Task):
         self._state_time = data.time
         return self._state
 
-    def _port_contact_force(self, model, data) -> np.ndarray:
-        """Net force (world, N) the port exerts on the object; loops only over plug-port contacts."""
+    def _port_contact_force(self, contacts) -> np.ndarray:
+        """Net force (world, N) the port exerts on the object, over the plug-port contacts."""
         total = np.zeros(3)
-        n = data.ncon
-        if n == 0:
-            return total
-        g = data.contact.geom[:n]
-        sel = np.flatnonzero(
-            (self._is_obj[g[:, 0]] & self._is_port[g[:, 1]])
-            | (self._is_port[g[:, 0]] & self._is_obj[g[:, 1]])
-        )
-        for i in sel:
-            mujoco.mj_contactForce(model, data, int(i), self._f6)
-            f = data.contact.frame[i].reshape(3, 3).T @ self._f6[:3]  # on geom2, world
-            total += f if self._is_obj[g[i, 1]] else -f
+        idx, obj_first = contacts.between(self._is_obj, self._is_port)
+        for i, first in zip(idx.tolist(), obj_first.tolist(), strict=True):
+            f = contacts.frame[i].T @ contacts.force[i]  # on geom2, world
+            total += -f if first else f
         return total
 
     def after_step(self, model, data, scene):
-        self.port_force = self._port_contact_force(model, data)
+        self.port_force = self._port_contact_force(scene.contacts)
         # The port's servo follows its mount (moved by the P protocol) from the next step on.
         data.ctrl[self.port_act] = data.mocap_pos[self.mocap, 2]
 

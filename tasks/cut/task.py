@@ -355,7 +355,6 @@ class CutTask(Task):
         self._role[self.board_geom] = 4
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.material = CutMaterial(self.veg, self.knife, MaterialParams())
-        self._f6 = np.zeros(6)
         self.grip = scene.embodiment.gripper_config
 
     # -- episode ---------------------------------------------------------------------------------
@@ -413,23 +412,18 @@ class CutTask(Task):
         model.geom_size[self.kerf_geom, 2] = kerf_half
         model.geom_pos[self.kerf_geom, 2] = 2 * self.veg.radius - kerf_half
 
-    def _contact_forces(self, model, data) -> tuple[float, float, float]:
+    def _contact_forces(self, contacts) -> tuple[float, float, float]:
         """Normal forces (N) of the knife on the cut front, on the whole object and on the board."""
         front = obj = board = 0.0
-        n = data.ncon
-        if n == 0:
-            return front, obj, board
-        role = self._role[data.contact.geom[:n]]  # (n, 2): 1 knife, 2 front, 3 uncut, 4 board
+        # (n, 2) roles: 1 knife, 2 front, 3 uncut, 4 board
+        role = np.stack([self._role[contacts.geom1], self._role[contacts.geom2]], axis=1)
         knife = role == 1
         rows = np.flatnonzero(knife[:, 0] ^ knife[:, 1])
-        if rows.size == 0:
-            return front, obj, board
         others = np.where(knife[rows, 0], role[rows, 1], role[rows, 0])
         for i, other in zip(rows.tolist(), others.tolist(), strict=True):
             if other < 2:
                 continue
-            mujoco.mj_contactForce(model, data, i, self._f6)
-            f = self._f6[0]
+            f = contacts.force[i, 0]
             if other == 4:
                 board += f
             else:
@@ -440,7 +434,7 @@ class CutTask(Task):
 
     def after_step(self, model, data, scene):
         dt = scene.control_dt
-        front, obj, board = self._contact_forces(model, data)
+        front, obj, board = self._contact_forces(scene.contacts)
         edge = data.site_xpos[self.edge_site]
         along = data.site_xmat[self.edge_site].reshape(3, 3)[:, 0]
         self._edge_speed = float(np.dot(edge - self._prev_edge, along)) / dt

@@ -255,14 +255,12 @@ class PeelTask(Task):
         self._code = np.zeros(model.ngeom, dtype=np.int8)
         self._code[first : first + CAPSULES] = 2
         self._code[self.blade_geom] = 1
-        self._elliptic = model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
         self._zero3 = np.zeros(3)
         self.skin.bind(model)
         s0, s1 = self.veg.strip_range()
         self._ridge_local = self.veg.ridge(np.linspace(s0, s1, RIDGE_SAMPLES))
         self._blade_local = np.array([0.0, 0.0, BLADE_CENTRE_Z])
         self.tcp_site = model.site(scene.gripper.tcp_site).id
-        self._f6 = np.zeros(6)
 
     # -- episode ---------------------------------------------------------------------------------
     def initial_tcp(self, rng):
@@ -300,7 +298,7 @@ class PeelTask(Task):
         self._prev_s: float | None = None
 
     def after_step(self, model, data, scene):
-        force, point = self._blade_contact(model, data)
+        force, point = self._blade_contact(scene.contacts)
         self.blade_force = force
         self.blade_contact = force > 0.0
         self.max_blade_force = max(self.max_blade_force, force)
@@ -328,32 +326,21 @@ class PeelTask(Task):
         if self._off_steps >= DROP_STEPS:
             self._fail = self._fail or "dropped"
 
-    def _blade_contact(self, model, data) -> tuple[float, np.ndarray]:
+    def _blade_contact(self, contacts) -> tuple[float, np.ndarray]:
         """Summed normal force (N) of the blade's contacts with the vegetable, force-weighted point.
 
-        Vectorised over the contact list; the normal force of a contact is the first row of its
-        constraint block (elliptic cones), or ``mj_contactForce`` for pyramidal ones.
+        Vectorised over this step's contact read-out (``scene.contacts``).
         """
-        n = data.ncon
-        if n == 0:
-            return 0.0, self._zero3
-        contact = data.contact
         # Geom codes: blade 1, vegetable 2, anything else 0 (or 4); a pair summing to 3 is a
         # blade-vegetable contact.
-        idx = (self._code[contact.geom].sum(axis=1) == 3).nonzero()[0]
+        idx = np.flatnonzero(self._code[contacts.geom1] + self._code[contacts.geom2] == 3)
         if idx.size == 0:
             return 0.0, self._zero3
-        if self._elliptic:
-            forces = np.maximum(data.efc_force[contact.efc_address[idx]], 0.0)
-        else:
-            forces = np.empty(idx.size)
-            for j, i in enumerate(idx):  # a handful of blade contacts at most
-                mujoco.mj_contactForce(model, data, int(i), self._f6)
-                forces[j] = max(0.0, float(self._f6[0]))
+        forces = np.maximum(contacts.force[idx, 0], 0.0)
         total = float(forces.sum())
         if total <= 0.0:
             return 0.0, self._zero3
-        return total, forces @ contact.pos[idx] / total
+        return total, forces @ contacts.pos[idx] / total
 
     def _strip_coords(self, data, point) -> tuple[float, float]:
         """Axis coordinate s and lateral offset u (m) of a world point, in the vegetable frame."""

@@ -304,7 +304,9 @@ class WipeTask(Task):
                 group=1,
             )
 
-        # Mark cells and visual decals (2 x 2 cells each), slightly proud of the surface.
+        # Mark cells and visual decals (2 x 2 cells each), slightly proud of the surface. The
+        # decals sit on their own child body: a body without collidable geoms is left out of the
+        # collision broad phase, which would otherwise sweep 128 more geoms every substep.
         u = np.linspace(*o.u_range, GRID_U)
         v = np.linspace(*o.v_range, GRID_V)
         uu, vv = np.meshgrid(u, v, indexing="ij")
@@ -312,6 +314,7 @@ class WipeTask(Task):
         du = (o.u_range[1] - o.u_range[0]) / DECAL_U
         dv = (o.v_range[1] - o.v_range[0]) / DECAL_V
         self._decal_names = []
+        marks = body.add_body(name="wipe/marks")
         for i in range(DECAL_U):
             for j in range(DECAL_V):
                 uc = o.u_range[0] + (i + 0.5) * du
@@ -327,7 +330,7 @@ class WipeTask(Task):
                     x = -x
                 mat = np.column_stack([x, np.cross(n, x), n])
                 name = f"wipe/decal_{i}_{j}"
-                body.add_geom(
+                marks.add_geom(
                     name=name,
                     type=mujoco.mjtGeom.mjGEOM_BOX,
                     size=[
@@ -441,9 +444,9 @@ class WipeTask(Task):
         )
         self._is_surface = np.zeros(model.ngeom, bool)
         self._is_surface[self.surface_geoms] = True
+        self._is_head = np.zeros(model.ngeom, bool)
+        self._is_head[self.head_geom] = True
         self.decals = np.array([model.geom(n).id for n in self._decal_names])
-        if model.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
-            raise RuntimeError("the wipe task reads contact normal forces of elliptic cones")
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.ink = InkLayer(self.cell_pos, self.obj.erase_length_m, self.obj.force_band)
         self._obj_rgb = np.array(self.obj.rgba[:3])
@@ -527,31 +530,16 @@ class WipeTask(Task):
         self._update_decals(model)
 
     # -- per step --------------------------------------------------------------------------------
-    def surface_force(self, model, data) -> float:
+    def surface_force(self, data, contacts) -> float:
         """Contact force (N) of the sponge head on the object at this instant: the contact normal
         forces, projected on the sponge face's normal (so a head wedged between two flanks of a
-        waist counts what it presses, not the flanks' squeeze).
-
-        With elliptic cones the first constraint row of a contact is its normal force, exactly what
-        ``mj_contactForce`` returns as f[0]; reading the rows directly keeps this vectorised.
-        """
-        n = data.ncon
-        if n == 0:
+        waist counts what it presses, not the flanks' squeeze)."""
+        idx, _ = contacts.between(self._is_head, self._is_surface)
+        if idx.size == 0:
             return 0.0
-        con = data.contact
-        g1, g2 = con.geom1[:n], con.geom2[:n]
-        mine = ((g1 == self.head_geom) & self._is_surface[g2]) | (
-            (g2 == self.head_geom) & self._is_surface[g1]
-        )
-        if not mine.any():
-            return 0.0
-        adr = con.efc_address[:n][mine]
-        ok = adr >= 0
-        normals = con.frame[:n][mine][ok, :3]
         axis = data.geom_xmat[self.head_geom].reshape(3, 3)[:, 2]
-        # Frame normals point from geom1 to geom2: orient them from the head into the object.
-        sign = np.where(g1[mine][ok] == self.head_geom, 1.0, -1.0)
-        return float(np.sum(data.efc_force[adr[ok]] * np.abs(sign * (normals @ axis))))
+        normals = contacts.frame[idx, 0]
+        return float(np.sum(contacts.force[idx, 0] * np.abs(normals @ axis)))
 
     def _tool_in_hand(self, data):
         """Tool pose relative to the pads: position from the mid-point of the two pad surfaces
@@ -563,7 +551,7 @@ class WipeTask(Task):
         return rel_pos, rel_mat
 
     def after_step(self, model, data, scene):
-        contact_force = self.surface_force(model, data)
+        contact_force = self.surface_force(data, scene.contacts)
         self._contact_force = contact_force
         self._touch_age = 0 if contact_force > 0.0 else self._touch_age + 1
         # The pressing force is the sponge's spring force k * compression while the head touches

@@ -9,7 +9,7 @@ import pytest
 
 import vtbench
 from vtbench.agents.protocol import episode_spec
-from vtbench.sensors.tactile import ContactForces
+from vtbench.sim.contacts import ContactForces
 
 
 def reference(model, data, geom: int) -> tuple[np.ndarray, int]:
@@ -42,6 +42,9 @@ def test_pad_forces_match_mj_contact_force(env_id, cone):
     for _ in range(120):
         obs, _, terminated, truncated, _ = env.step(expert.act(obs))
         contacts = ContactForces(u.model, u.data)
+        # What the env shares with the sensor and the task is this step's read-out.
+        np.testing.assert_array_equal(u.scene.contacts.force, contacts.force)
+        np.testing.assert_array_equal(u.scene.contacts.geom1, contacts.geom1)
         for pad in u.sensor.pads:
             want, want_body = reference(u.model, u.data, pad.gel_geom)
             got, got_body = contacts.on_geom(u.model, pad.gel_geom)
@@ -52,3 +55,24 @@ def test_pad_forces_match_mj_contact_force(env_id, cone):
             break
     env.close()
     assert checked > 0
+
+
+def test_between_selects_the_contacts_of_two_geom_sets():
+    env = gym.make("VT-Probe-v0", privileged=True)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    expert = u.task.expert()
+    expert.reset(episode_spec(env), 0)
+    pads = np.zeros(u.model.ngeom, bool)
+    pads[[p.gel_geom for p in u.sensor.pads]] = True
+    seen = 0
+    for _ in range(150):
+        obs, *_ = env.step(expert.act(obs))
+        c = u.scene.contacts
+        idx, pad_first = c.between(pads, ~pads)
+        want = [i for i in range(len(c)) if pads[c.geom1[i]] != pads[c.geom2[i]]]
+        assert idx.tolist() == want
+        assert pad_first.tolist() == [bool(pads[c.geom1[i]]) for i in want]
+        seen += len(want)
+    env.close()
+    assert seen > 0

@@ -28,6 +28,7 @@ from vtbench.perturb import ActivePerturbation, Perturbation, PerturbContext, fr
 from vtbench.sensors.specs import get_sensor
 from vtbench.sensors.tactile import TactileSensor
 from vtbench.sim.arena import PhysicsConfig, new_arena, physics_step
+from vtbench.sim.contacts import ContactForces
 from vtbench.sim.embodiments import make_embodiment
 
 OBS_MODES = ("state", "tactile", "rgb_tactile", "all")
@@ -120,6 +121,7 @@ class VTEnv(gym.Env):
         self.embodiment.bind(self.model)
         self.sensor = TactileSensor(self.model, self.tactile_spec, names)
         self.scene.sensor = self.sensor
+        self.scene.contacts = ContactForces(self.model, self.data)
         self.task.bind(self.model, self.scene)
         self._pristine = {
             k: getattr(self.model, k).copy()
@@ -311,12 +313,20 @@ class VTEnv(gym.Env):
         self.embodiment.command(self.model, self.data, tcp_pos, tcp_mat, width)
 
     def _physics_step(self) -> bool:
-        return physics_step(self.model, self.data, self.physics.substeps)
+        stable = physics_step(self.model, self.data, self.physics.substeps)
+        self.scene.contacts = ContactForces(self.model, self.data)
+        return stable
 
     def _sense_tactile(self, force_publish: bool) -> None:
         now = self._step * self.control_dt
         self.sensor.step(
-            self.model, self.data, now, self.control_dt, self._sensor_rng, publish=force_publish
+            self.model,
+            self.data,
+            now,
+            self.control_dt,
+            self._sensor_rng,
+            publish=force_publish,
+            contacts=self.scene.contacts,
         )
         self._max_deformation = max(self._max_deformation, self.sensor.deformation)
 

@@ -23,13 +23,21 @@ from vtbench.sim.gripper import GripperNames
 
 @dataclass
 class Scene:
-    """What the env shares with its task: the embodiment, gripper names and (after compile) sensors."""
+    """What the env shares with its task: the embodiment, gripper names and (after compile) sensors.
+
+    ``contacts`` is the latest physics step's :class:`vtbench.sim.contacts.ContactForces`, which
+    the env refreshes after every control step's physics: a task's material model reads its
+    contact forces there (``after_step`` runs after it is refreshed) instead of walking MuJoCo's
+    contact list itself. ``sensor`` holds the pads' state as of the previous control step while
+    ``after_step`` runs (the sensor is updated after it).
+    """
 
     tactile_spec: TactileSpec
     gripper: GripperNames
     embodiment: Any  # vtbench.sim.embodiments.Embodiment
     control_dt: float
     sensor: Any = None  # vtbench.sensors.tactile.TactileSensor, set after compilation
+    contacts: Any = None  # vtbench.sim.contacts.ContactForces, refreshed after each physics step
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ import numpy as np
 
 from vtbench.sensors.elastomer import GelBank, GelParams
 from vtbench.sensors.specs import TIME_EPS, TactileSpec, next_publication
+from vtbench.sim.contacts import ContactForces
 from vtbench.sim.gripper import GripperNames
 
 
@@ -46,57 +47,6 @@ def gel_params(spec: TactileSpec) -> GelParams:
         shear_limit_mm=spec.shear_limit_mm,
         normal_limit_mm=spec.normal_limit_mm,
     )
-
-
-_COMPONENTS = np.arange(3)
-
-
-class ContactForces:
-    """This step's active contacts and their forces in the contact frames, read once per step.
-
-    With elliptic cones the constraint rows of a contact are its contact-frame force components
-    (normal first), which is what ``mj_contactForce`` returns, so all contacts are read in one
-    vectorised gather; pyramidal cones need ``mj_contactForce``'s conversion, contact by contact.
-    """
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
-        n = data.ncon
-        con = data.contact
-        self.geom1 = con.geom1[:n]
-        self.geom2 = con.geom2[:n]
-        self.frame = con.frame[:n].reshape(n, 3, 3)
-        self.force = np.zeros((n, 3))  # normal, tangent 1, tangent 2 (contact frame, N)
-        if n == 0:
-            return
-        if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-            if data.nefc == 0:  # no active constraint rows: every contact force is zero
-                return
-            adr, dim = con.efc_address[:n], con.dim[:n]
-            rows = adr[:, None] + _COMPONENTS  # efc rows of normal, tangent 1, tangent 2
-            valid = (adr[:, None] >= 0) & (dim[:, None] > _COMPONENTS)
-            np.copyto(self.force, data.efc_force[np.where(valid, rows, 0)], where=valid)
-        else:
-            f6 = np.zeros(6)
-            for i in range(n):
-                mujoco.mj_contactForce(model, data, i, f6)
-                self.force[i] = f6[:3]
-
-    def on_geom(self, model: mujoco.MjModel, geom: int) -> tuple[np.ndarray, int]:
-        """Net force (world frame, N) the other geoms exert on ``geom``, and the body pressing
-        hardest on it (-1 when nothing presses)."""
-        on1, on2 = self.geom1 == geom, self.geom2 == geom
-        mine = np.flatnonzero(on1 | on2)
-        if mine.size == 0:
-            return np.zeros(3), -1
-        # The contact frame's normal points from geom1 to geom2: the force on geom1 is -f.
-        signed = self.force[mine] * np.where(on1[mine], -1.0, 1.0)[:, None]
-        force_world = np.einsum("kij,ki->j", self.frame[mine], signed)
-        normal = self.force[mine, 0]
-        best = int(np.argmax(normal))
-        if not normal[best] > 0.0:
-            return force_world, -1
-        other = self.geom2[mine[best]] if on1[mine[best]] else self.geom1[mine[best]]
-        return force_world, int(model.geom_bodyid[other])
 
 
 class Pad:
@@ -236,12 +186,24 @@ class TactileSensor:
         self.extra_noise_mm = 0.0
         self.extra_dropout = 0.0
 
-    def step(self, model, data, time: float, dt: float, rng, publish: bool = False) -> bool:
+    def step(
+        self,
+        model,
+        data,
+        time: float,
+        dt: float,
+        rng,
+        publish: bool = False,
+        contacts: ContactForces | None = None,
+    ) -> bool:
         """Advances both pads; returns True when a new field was published at ``time``.
 
-        ``publish`` forces a publication (the first frame of an episode).
+        ``publish`` forces a publication (the first frame of an episode). ``contacts`` is the
+        latest physics step's read-out when the caller already has it (the env does); by default
+        the sensor reads its own.
         """
-        contacts = ContactForces(model, data)
+        if contacts is None:
+            contacts = ContactForces(model, data)
         for pad in self.pads:
             pad.measure(model, data, contacts)
         s = self.spec
