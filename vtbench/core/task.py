@@ -114,7 +114,11 @@ class Task:
         """Places props after the embodiment has been placed at ``initial_tcp``."""
 
     def after_step(self, model, data, scene: Scene) -> None:
-        """Called once per control step after physics: material models update here."""
+        """Called once per control step after physics: material models update here.
+
+        The step's contact forces are in ``scene.contacts``
+        (:class:`vtbench.sim.contacts.ContactForces`), e.g. ``scene.contacts.between(tool, work)``.
+        """
 
     def evaluate(self, model, data, scene: Scene) -> Evaluation:
         raise NotImplementedError
