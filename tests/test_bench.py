@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import vtbench
-from vtbench.bench import ExpertReplay, RandomMotions, interleaved_steps_per_s
+from vtbench.bench import ExpertReplay, RandomMotions, _TimedEnv, interleaved_steps_per_s
 
 CASES = [(env_id, "state") for env_id in vtbench.env_ids()] + [("VT-Probe-v0", "rgb_tactile")]
 
@@ -30,7 +30,21 @@ def test_expert_replay_reproduces_the_recorded_episode(env_id, obs_mode):
 def test_interleaved_rates_cover_every_env_and_are_positive():
     ids = ["VT-Probe-v0", "VT-Grasp-v0"]
     rates = interleaved_steps_per_s(
-        {e: RandomMotions(e, steps=20) for e in ids}, "state", rounds=2, block=5
+        {e: RandomMotions(e, steps=20) for e in ids}, "state", rounds=2, steps=12, block=5
     )
     assert sorted(rates) == sorted(ids)
     assert all(np.isfinite(r) and r > 0 for r in rates.values())
+
+
+@pytest.mark.parametrize("workload_cls", [RandomMotions, ExpertReplay])
+def test_every_round_replays_the_same_work(workload_cls):
+    # 200 steps cross an episode boundary of the probe's expert.
+    timed = _TimedEnv("VT-Probe-v0", "state", workload_cls("VT-Probe-v0", steps=200))
+    ends = []
+    for _ in range(2):
+        timed.restart()
+        timed.advance(120)
+        timed.advance(80)
+        ends.append(timed.env.unwrapped.data.qpos.copy())
+    timed.env.close()
+    np.testing.assert_array_equal(ends[0], ends[1])

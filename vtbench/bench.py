@@ -33,10 +33,7 @@ import copy
 import gc
 import json
 import os
-import platform
 import resource
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -51,9 +48,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--short", action="store_true", help="smoke-test sizes (CI)")
     p.add_argument("--envs", default="", help="comma-separated env ids (default: all registered)")
-    p.add_argument("--steps", type=int, default=600, help="timed control steps per env and mode")
     p.add_argument(
-        "--rounds", type=int, default=6, help="interleaved rounds the steps are split in"
+        "--steps",
+        type=int,
+        default=600,
+        help="control steps of each env's workload, replayed in every round",
+    )
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="interleaved repeats of every workload (each rate is from the median round)",
     )
     p.add_argument(
         "--reference",
@@ -157,19 +162,22 @@ WORKLOADS = {w.name: w for w in (RandomMotions, ExpertReplay)}
 
 
 class _TimedEnv:
-    """One env stepping through its workload in timed blocks (resets are not timed)."""
+    """One env stepping through its workload; resets are not timed."""
 
     def __init__(self, env_id: str, obs_mode: str, workload):
         import gymnasium as gym
 
         self.env = gym.make(env_id, obs_mode=obs_mode, image_size=96)
         self.workload = workload
-        self.episode = 0
-        self.t = 0
+        self.restart()
+
+    def restart(self) -> None:
+        """Back to the workload's first step (its first episode, same seed)."""
+        self.episode, self.t = 0, 0
         self.workload.start(self.env, self.episode)
 
-    def block(self, steps: int) -> float:
-        """Seconds per control step over ``steps`` steps."""
+    def advance(self, steps: int) -> float:
+        """Seconds spent in ``env.step`` over the workload's next ``steps`` steps."""
         elapsed = 0.0
         for _ in range(steps):
             a = self.workload.action(self.env, self.t)
@@ -181,26 +189,35 @@ class _TimedEnv:
                 self.episode += 1
                 self.t = 0
                 self.workload.start(self.env, self.episode)
-        return elapsed / steps
+        return elapsed
 
 
 def interleaved_steps_per_s(
-    workloads: dict, obs_mode: str, rounds: int, block: int
+    workloads: dict, obs_mode: str, rounds: int, steps: int, block: int = 100
 ) -> dict[str, float]:
-    """Control steps/s of every env, measured in interleaved rounds.
+    """Control steps/s of every env over its workload's first ``steps`` steps.
 
-    Each round steps every env for ``block`` steps in turn; an env's rate is the inverse of its
-    median block time. Drift in the machine's speed (other jobs, frequency) then hits all envs
-    alike, which is what makes the ratios between them meaningful on a shared machine.
+    The workload is split into blocks of ``block`` steps, and the envs take turns block by block,
+    so a drift in the machine's speed (other jobs, frequency) hits all envs alike. The whole
+    workload is replayed ``rounds`` times from its start (same seeds, same actions, hence the same
+    work in every round). Each block's time is its median over the rounds, which drops a block
+    that a burst of machine noise slowed down, and an env's rate is ``steps`` over the sum of its
+    block medians: every step of the workload counts, the cheap ones (free motion) and the dear
+    ones (loaded pads) alike, so the rates do not depend on which slice of it a round happened
+    to time.
     """
     timed = {env_id: _TimedEnv(env_id, obs_mode, w) for env_id, w in workloads.items()}
-    samples: dict[str, list[float]] = {env_id: [] for env_id in timed}
-    for _ in range(rounds):
-        for env_id, t in timed.items():
-            samples[env_id].append(t.block(block))
+    sizes = [min(block, steps - start) for start in range(0, steps, block)]
+    samples = {env_id: np.zeros((rounds, len(sizes))) for env_id in timed}
+    for r in range(rounds):
+        for t in timed.values():
+            t.restart()
+        for k, size in enumerate(sizes):
+            for env_id, t in timed.items():
+                samples[env_id][r, k] = t.advance(size)
     for t in timed.values():
         t.env.close()
-    return {env_id: 1.0 / float(np.median(v)) for env_id, v in samples.items()}
+    return {env_id: steps / float(np.median(v, axis=0).sum()) for env_id, v in samples.items()}
 
 
 def reset_ms(env_id: str, repeats: int) -> float:
@@ -313,37 +330,13 @@ def eval_throughput(short: bool) -> dict[str, float] | None:
 
 
 def provenance() -> dict:
-    import mujoco
+    from vtbench.eval.provenance import cpu_info, git_commit, library_versions, uncommitted_changes
 
-    import vtbench
-
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
-    cpu = platform.processor() or "unknown"
-    flags = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name") and cpu in ("", "unknown", platform.machine()):
-                cpu = line.split(":", 1)[1].strip()
-            if line.startswith("flags"):
-                flags = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu, flags = cpu_info()
     return {
-        "vtbench": vtbench.__version__,
-        "commit": commit,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "python": sys.version.split()[0],
+        **library_versions(),
+        "commit": git_commit(),
+        "uncommitted_changes": uncommitted_changes(),
         "cpu": cpu,
         "avx2": "avx2" in flags.split(),
         "avx512f": "avx512f" in flags.split(),
@@ -361,9 +354,8 @@ def run_bench(args) -> int:
     steps = 120 if args.short else args.steps
     episodes = 10 if args.short else args.episodes
     rounds = 2 if args.short else args.rounds
-    block = max(1, steps // rounds)
     result = {"provenance": provenance(), "envs": {}, "short": bool(args.short)}
-    result["method"] = {"rounds": rounds, "block_steps": block, "reference": args.reference}
+    result["method"] = {"rounds": rounds, "workload_steps": steps, "reference": args.reference}
 
     for env_id in envs:
         env = gym.make(env_id, obs_mode="state")
@@ -383,12 +375,12 @@ def run_bench(args) -> int:
     reference = args.reference if args.reference in envs else None
     result["steps_per_s"] = {}
     for name, workload_cls in WORKLOADS.items():
-        workloads = {env_id: workload_cls(env_id, rounds * block) for env_id in envs}
+        workloads = {env_id: workload_cls(env_id, steps) for env_id in envs}
         table = result["steps_per_s"][name] = {}
         print(f"\nworkload {name}: control steps/s (x {reference or 'reference'}, x bare)")
         print(f"{'env':<18}" + "".join(f" {m:>22}" for m in OBS_MODES))
         for mode in OBS_MODES:
-            table[mode] = interleaved_steps_per_s(workloads, mode, rounds, block)
+            table[mode] = interleaved_steps_per_s(workloads, mode, rounds, steps)
         for env_id in envs:
             cells = ""
             for mode in OBS_MODES:

@@ -60,6 +60,24 @@ def git_commit() -> str:
     return commit if out.returncode == 0 and commit else "unknown"
 
 
+def uncommitted_changes() -> bool | None:
+    """Whether tracked files of the checkout differ from its commit (None outside a checkout)."""
+    import vtbench
+
+    root = Path(vtbench.__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip()) if out.returncode == 0 else None
+
+
 def library_versions() -> dict[str, Any]:
     import vtbench
 
