@@ -138,10 +138,13 @@ class ProbeTask(Task):
 
 
 class ProbeExpert(ScriptedExpert):
-    """Approach, close until both pads feel the indenter, squeeze a little more, lift, hold."""
+    """Approach, close until both pads feel the indenter, squeeze a little more, lift (speeding up
+    over a quarter second), hold."""
 
     contact_load_mm = 0.4  # summed normal marker displacement meaning "touching"
     squeeze_width = 0.1  # extra closing (normalised width) past first contact: ~2.5 N per pad
+    lift_max_speed = 0.0015  # m per control step (90 mm/s)
+    lift_accel = 0.0001  # m per control step^2: full speed after 15 steps (0.25 s)
 
     def reset(self, spec, seed):
         super().reset(spec, seed)
@@ -174,8 +177,12 @@ class ProbeExpert(ScriptedExpert):
                 if self.width <= self.contact_width - self.squeeze_width + 1e-9:
                     self.set_phase("lift")
                     self.lift_from = float(pos[2])
+                    self.lift_speed = 0.0
             else:
                 self.width = max(0.0, self.width - 0.01)
             return self.action(np.zeros(3), self.width, noise=False)
         rising = pos[2] < self.lift_from + 2 * LIFT_HEIGHT_M
-        return self.action(np.array([0.0, 0.0, 0.0015 if rising else 0.0]), self.width)
+        # Accelerate into the lift: a sudden 90 mm/s jerks the indenter's inertia into the pads'
+        # grip within one step, a shear spike over the gel's damage limit.
+        self.lift_speed = min(self.lift_max_speed, self.lift_speed + self.lift_accel)
+        return self.action(np.array([0.0, 0.0, self.lift_speed if rising else 0.0]), self.width)
