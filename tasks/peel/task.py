@@ -12,6 +12,7 @@ from vtbench.tasks.peel.vegetables import (
     TRAIN_OBJECTS,
     VEGETABLES,
     capsule_chain,
+    visual_mesh,
 )
 
 from vtbench.core.errors import check_range, unknown_name
@@ -141,7 +142,8 @@ class PeelTask(Task):
     vegetable sideways in the board plane (sagitta); ``strip`` is length x width of the target
     strip. Bands are the blade normal forces between which the skin parts from the flesh, ordered
     by skin toughness; friction is blade on wet skin. Collision geometry: 24 capsules whose top
-    generators are chords of the ridge (vegetables.py), so the ridge is continuous for the blade.
+    generators are chords of the ridge (vegetables.py), so the ridge is continuous for the blade;
+    the cameras see the same chain as one mesh (one draw call instead of 24).
 
     **Observation.** ``privileged`` (43): vegetable position (3), yaw cos/sin (2), band (2), 9
     ridge points along the strip in the world frame (27), strip width (1), blade centre (3) and
@@ -190,7 +192,24 @@ class PeelTask(Task):
                 contype=OBJECT_BIT,
                 conaffinity=OBJECT_BIT | 2 | 4,
                 mass=veg.mass_kg / CAPSULES,
+                group=3,  # collision only: the cameras see the visual mesh below
             )
+        mesh = visual_mesh(veg, CAPSULES)
+        spec.add_mesh(
+            name="peel/veg_visual",
+            uservert=mesh.vertices.ravel().tolist(),
+            userface=mesh.faces.ravel().tolist(),
+        )
+        body.add_geom(
+            name="peel/veg_visual",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname="peel/veg_visual",
+            rgba=list(veg.skin_rgba),
+            contype=0,
+            conaffinity=0,
+            group=1,
+            mass=0,
+        )
         self.skin = SkinStrip(veg, SKIN_ROWS, SKIN_COLS)
         self.skin.add_visuals(body)
 

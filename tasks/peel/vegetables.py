@@ -17,7 +17,9 @@ board top, +y along the axis from ``s = 0`` to ``s = L``, +z up, x lateral.
 Collision geometry is a chain of capsules whose top generators are chords of the ridge curve (the
 vegetable's highest line, which carries the skin strip). Consecutive capsules therefore meet
 exactly on the ridge, with no step for the blade to catch on, whatever the taper or bend; off the
-ridge the mismatch between neighbouring capsules is well under 0.1 mm across the strip.
+ridge the mismatch between neighbouring capsules is well under 0.1 mm across the strip. The
+cameras see the same chain as one mesh (:func:`visual_mesh`), which software rendering draws in one
+call instead of one per capsule.
 """
 
 from __future__ import annotations
@@ -188,6 +190,26 @@ def capsule_chain(veg: Vegetable, segments: int) -> list[tuple[np.ndarray, np.nd
         r = float(veg.radius(0.5 * (s[k] + s[k + 1])))
         out.append((a - r * n, b - r * n, r))
     return out
+
+
+def visual_mesh(veg: Vegetable, segments: int):
+    """The capsule chain as one triangle mesh (trimesh), in the vegetable frame.
+
+    The capsules are tessellated like the arena's round primitives (16 slices, 8 stacks) and kept
+    as overlapping closed pieces: what a camera sees is the same surface as the collision chain.
+    """
+    import trimesh
+
+    pieces = []
+    for a, b, r in capsule_chain(veg, segments):
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        piece = trimesh.creation.capsule(height=length, radius=r, count=[16, 8])
+        transform = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], axis / length)
+        transform[:3, 3] = 0.5 * (a + b)
+        piece.apply_transform(transform)
+        pieces.append(piece)
+    return trimesh.util.concatenate(pieces)
 
 
 def object_table() -> str:
