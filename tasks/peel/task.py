@@ -18,6 +18,7 @@ from vtbench.tasks.peel.vegetables import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
+from vtbench.sim.arena import add_visual_mesh
 from vtbench.sim.gripper import OBJECT_BIT
 
 # Cutting board: its top is the vegetable frame's origin (plus the height offset).
@@ -194,22 +195,7 @@ class PeelTask(Task):
                 mass=veg.mass_kg / CAPSULES,
                 group=3,  # collision only: the cameras see the visual mesh below
             )
-        mesh = visual_mesh(veg, CAPSULES)
-        spec.add_mesh(
-            name="peel/veg_visual",
-            uservert=mesh.vertices.ravel().tolist(),
-            userface=mesh.faces.ravel().tolist(),
-        )
-        body.add_geom(
-            name="peel/veg_visual",
-            type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname="peel/veg_visual",
-            rgba=list(veg.skin_rgba),
-            contype=0,
-            conaffinity=0,
-            group=1,
-            mass=0,
-        )
+        add_visual_mesh(spec, body, "peel/veg_visual", visual_mesh(veg, CAPSULES), veg.skin_rgba)
         self.skin = SkinStrip(veg, SKIN_ROWS, SKIN_COLS)
         self.skin.add_visuals(body)
 

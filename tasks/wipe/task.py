@@ -21,6 +21,7 @@ from vtbench.tasks.wipe.objects import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.registry import register_task
 from vtbench.core.task import TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
+from vtbench.sim.arena import add_visual_mesh
 from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
 
 ARM_BIT = 8  # vtbench.sim.xarm7.ARM_BIT
@@ -288,21 +289,7 @@ class WipeTask(Task):
                 group=1,
             )
         if o.kind == KIND_VASE:
-            m = o.visual_mesh()
-            spec.add_mesh(
-                name="wipe/vase_visual",
-                uservert=m.vertices.ravel().tolist(),
-                userface=m.faces.ravel().tolist(),
-            )
-            body.add_geom(
-                name="wipe/vase_visual",
-                type=mujoco.mjtGeom.mjGEOM_MESH,
-                meshname="wipe/vase_visual",
-                rgba=list(o.rgba),
-                contype=0,
-                conaffinity=0,
-                group=1,
-            )
+            add_visual_mesh(spec, body, "wipe/vase_visual", o.visual_mesh(), o.rgba)
 
         # Mark cells and visual decals (2 x 2 cells each), slightly proud of the surface. The
         # decals sit on their own child body: a body without collidable geoms is left out of the

@@ -85,6 +85,30 @@ def new_arena(physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjSpec:
     return spec
 
 
+def add_visual_mesh(spec: mujoco.MjSpec, body, name: str, mesh, rgba) -> None:
+    """Adds a mesh that the cameras see and physics ignores (no contacts, no mass) to ``body``.
+
+    ``mesh`` is anything with ``vertices`` (n, 3) and ``faces`` (m, 3), e.g. a ``trimesh.Trimesh``:
+    the smooth surface a task shows while it collides with simpler pieces (kept in group 3, which
+    the cameras do not draw).
+    """
+    spec.add_mesh(
+        name=name,
+        uservert=np.asarray(mesh.vertices, float).ravel().tolist(),
+        userface=np.asarray(mesh.faces, int).ravel().tolist(),
+    )
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=name,
+        rgba=list(rgba),
+        contype=0,
+        conaffinity=0,
+        group=1,
+        mass=0,
+    )
+
+
 def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> list[float]:
     """``xyaxes`` of a camera at ``pos`` looking at ``target`` (MuJoCo cameras look along -z)."""
     forward = np.asarray(target, float) - np.asarray(pos, float)
