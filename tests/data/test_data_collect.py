@@ -129,6 +129,9 @@ def _slot_files(root):
 
 
 def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
+    # Enough episodes that the kill, sent once two are on disk, lands well before the end
+    # (probe episodes take a fraction of a second each).
+    per_object = 6
     out = tmp_path / "ds"
     cmd = [
         sys.executable,
@@ -140,7 +143,7 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
         "--objects",
         "box,sphere",
         "--episodes",
-        "3",
+        str(per_object),
         "--out",
         str(out),
         "--workers",
@@ -169,13 +172,13 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)  # the collector, its forkserver and workers
         proc.wait()
     partial = _slot_files(out)
-    assert 1 <= len(partial) < 6, "the kill should land mid-collection"
+    assert 1 <= len(partial) < 2 * per_object, "the kill should land mid-collection"
     first = {f: store.sha256_file(out / f) for f in partial}
     resume = C.CollectConfig(
         task="probe",
         out=str(out),
         objects="box,sphere",
-        episodes=3,
+        episodes=per_object,
         image_size=32,
         max_attempts=10,
         obs_mode="tactile",
@@ -184,18 +187,20 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
     )
     summary = C.collect(resume)
     files = _slot_files(out)
-    expected = [f"episodes/{o}/xarm7/{i:05d}.h5" for o in ("box", "sphere") for i in range(3)]
+    expected = [
+        f"episodes/{o}/xarm7/{i:05d}.h5" for o in ("box", "sphere") for i in range(per_object)
+    ]
     assert files == expected  # nothing lost, nothing duplicated
-    assert summary.already_done == len(partial) and summary.new == 6 - len(partial)
+    assert summary.already_done == len(partial) and summary.new == 2 * per_object - len(partial)
     assert all(store.sha256_file(out / f) == h for f, h in first.items())  # untouched
     index = store.load_index(out)
     raw = [line for line in (out / store.INDEX_NAME).read_text().splitlines() if line]
-    assert [e["file"] for e in index] == expected and len(raw) == 6
+    assert [e["file"] for e in index] == expected and len(raw) == 2 * per_object
     assert not store.temp_files(out)
     assert store.verify_dataset(out).passed
     # Running again does nothing.
     again = C.collect(resume)
-    assert again.new == 0 and again.already_done == 6
+    assert again.new == 0 and again.already_done == 2 * per_object
 
 
 def test_failed_attempts_are_replaced_deterministically_and_kept_on_request(probe_dataset):
