@@ -100,7 +100,9 @@ class VTEnv(gym.Env):
         self.privileged_obs = privileged or obs_mode == "all"
         self.render_mode = render_mode
         self.tactile_spec = get_sensor(sensor)
-        self.physics = PhysicsConfig(control_hz=control_hz)
+        self.physics = PhysicsConfig(
+            control_hz=control_hz, setpoint_interpolation=task_cls.setpoint_interpolation
+        )
         self.control_dt = 1.0 / control_hz
         self.camera_every = max(1, round(control_hz / camera_hz))
         # gym.make wraps the env in a TimeLimit of the task's max_episode_steps (override it with
@@ -118,6 +120,7 @@ class VTEnv(gym.Env):
         self.task.build(arena, self.scene)
         self.model = arena.compile()
         self.data = mujoco.MjData(self.model)
+        self._ctrl_prev = self.data.ctrl.copy()
         self.embodiment.bind(self.model)
         self.sensor = TactileSensor(self.model, self.tactile_spec, names)
         self.scene.sensor = self.sensor
@@ -204,6 +207,7 @@ class VTEnv(gym.Env):
         self.embodiment.place(m, d, start.pos, start.mat, start.width, start.finger_width)
         mujoco.mj_forward(m, d)
         self.task.initialize_episode(m, d, rng, self.scene)
+        self._ctrl_prev = d.ctrl.copy()  # the set-points a "linear" first step ramps from
         self.sensor.reset(self._sensor_rng)
         self._target_pos = np.array(start.pos, dtype=float)
         self._target_mat = np.array(start.mat, dtype=float)
@@ -313,7 +317,9 @@ class VTEnv(gym.Env):
         self.embodiment.command(self.model, self.data, tcp_pos, tcp_mat, width)
 
     def _physics_step(self) -> bool:
-        stable = physics_step(self.model, self.data, self.physics.substeps)
+        ramp_from = self._ctrl_prev if self.physics.setpoint_interpolation == "linear" else None
+        stable = physics_step(self.model, self.data, self.physics.substeps, ramp_from)
+        self._ctrl_prev[:] = self.data.ctrl
         self.scene.contacts = ContactForces(self.model, self.data)
         return stable
 
@@ -437,8 +443,25 @@ class VTEnv(gym.Env):
             self._depth_renderer = mujoco.Renderer(self.model, height=h, width=w)
             self._depth_renderer.enable_depth_rendering()
 
+    def _upload_changed_textures(self) -> None:
+        """Sends the textures the task rewrote to every renderer's GL context (a renderer made
+        later reads ``model.tex_data`` when it is created)."""
+        changed = self.scene.changed_textures
+        if not changed:
+            return
+        for r in (self._renderer, self._depth_renderer):
+            if r is None:
+                continue
+            # mujoco.Renderer keeps its GL and mjr contexts private and has no upload method.
+            if r._gl_context is not None:
+                r._gl_context.make_current()
+            for tex in changed:
+                mujoco.mjr_uploadTexture(self.model, r._mjr_context, tex)
+        changed.clear()
+
     def _render_frames(self) -> None:
         self._ensure_renderers()
+        self._upload_changed_textures()
         for key, cam in self._cameras.items():
             if key in self.observation_space.spaces:
                 self._renderer.update_scene(self.data, camera=cam)
@@ -452,6 +475,7 @@ class VTEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         self._ensure_renderers()
+        self._upload_changed_textures()
         self._renderer.update_scene(self.data, camera="third_cam")
         return self._renderer.render()
 

@@ -30,6 +30,11 @@ class Scene:
     contact forces there (``after_step`` runs after it is refreshed) instead of walking MuJoCo's
     contact list itself. ``sensor`` holds the pads' state as of the previous control step while
     ``after_step`` runs (the sensor is updated after it).
+
+    ``changed_textures``: ids of textures whose pixels (``model.tex_data``) the task rewrote, e.g.
+    marks that fade as they are wiped off. The env uploads them to its renderers before the next
+    frame and empties the set; one textured mesh costs a camera far less than many small geoms
+    recoloured through ``geom_rgba``.
     """
 
     tactile_spec: TactileSpec
@@ -38,6 +43,7 @@ class Scene:
     control_dt: float
     sensor: Any = None  # vtbench.sensors.tactile.TactileSensor, set after compilation
     contacts: Any = None  # vtbench.sim.contacts.ContactForces, refreshed after each physics step
+    changed_textures: set[int] = field(default_factory=set)
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,9 @@ class Task:
     max_episode_steps: ClassVar[int] = 600
     privileged_dim: ClassVar[int] = 0
     perturbation_body: ClassVar[str | None] = None  # body the P-protocol displacement moves
+    # How set-points move between control steps: "hold" or "linear" (a ramp over the substeps);
+    # see vtbench.sim.arena.PhysicsConfig. A task's expert is tuned for its choice.
+    setpoint_interpolation: ClassVar[str] = "hold"
 
     def __init__(self, config):
         self.config = config

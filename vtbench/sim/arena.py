@@ -13,20 +13,41 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from vtbench.core.errors import unknown_name
 from vtbench.sim.gripper import OBJECT_BIT
 
 TABLE_HALF_SIZE = (0.6, 0.6, 0.025)
 
 
+SETPOINT_INTERPOLATIONS = ("hold", "linear")
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """Physics rates. 60 Hz control with 10 substeps of 1/600 s (600 Hz physics)."""
+    """Physics rates. 60 Hz control with 10 substeps of 1/600 s (600 Hz physics).
+
+    ``setpoint_interpolation`` is how the actuators' set-points (``data.ctrl``) move between two
+    control steps. ``"hold"`` (zero-order hold): the new set-points apply from the first substep,
+    so the servos see a step every 1/60 s. ``"linear"`` (first-order hold): they ramp from the
+    previous control step's values to the new ones over the substeps, reaching them on the last,
+    as an arm controller interpolates a 60 Hz command stream for its kHz servo loop. The ramp
+    spares the servos and a friction-held tool the per-step force pulse, and with it most of the
+    constraint solver's Newton iterations; it delays each command by half a control step, which
+    a task's expert has to be tuned for (hence a per-task choice: ``Task.setpoint_interpolation``).
+    """
 
     control_hz: float = 60.0
     substeps: int = 10
     integrator: int = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     cone: int = int(mujoco.mjtCone.mjCONE_ELLIPTIC)
     impratio: float = 10.0  # stiffer friction: grasped tools do not creep
+    setpoint_interpolation: str = "hold"
+
+    def __post_init__(self) -> None:
+        if self.setpoint_interpolation not in SETPOINT_INTERPOLATIONS:
+            raise unknown_name(
+                "setpoint_interpolation", self.setpoint_interpolation, SETPOINT_INTERPOLATIONS
+            )
 
     @property
     def timestep(self) -> float:
@@ -127,15 +148,34 @@ _INSTABILITY_WARNINGS = (
 )
 
 
-def physics_step(model: mujoco.MjModel, data: mujoco.MjData, substeps: int) -> bool:
+def physics_step(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    substeps: int,
+    ctrl_from: np.ndarray | None = None,
+) -> bool:
     """Runs one control step of physics; False if the simulation went unstable.
+
+    ``ctrl_from``: the previous control step's set-points. Given, ``data.ctrl`` ramps linearly
+    from them to its current values over the substeps (``PhysicsConfig.setpoint_interpolation``
+    "linear"); None holds ``data.ctrl`` for the whole step. Either way ``data.ctrl`` ends equal to
+    the new set-points.
 
     Sensors (the native tactile footprint is the expensive one) are computed on the last substep
     only: at 600 Hz physics and 60 Hz control that is a tenth of the sensor cost.
     """
     model.opt.disableflags |= _SENSOR_BIT
-    for _ in range(substeps - 1):
-        mujoco.mj_step(model, data)
+    if ctrl_from is None:
+        for _ in range(substeps - 1):
+            mujoco.mj_step(model, data)
+    else:
+        target = data.ctrl.copy()
+        delta = target - ctrl_from
+        for k in range(1, substeps):
+            np.multiply(delta, k / substeps, out=data.ctrl)
+            data.ctrl += ctrl_from
+            mujoco.mj_step(model, data)
+        data.ctrl[:] = target
     model.opt.disableflags &= ~_SENSOR_BIT
     mujoco.mj_step(model, data)
     # MuJoCo resets the state itself when it meets a NaN/huge qpos, qvel or qacc; its warning
