@@ -75,9 +75,9 @@ class WipeExpert(ScriptedExpert):
     stroke_speed = 0.0006  # m per control step along the surface (36 mm/s) at most
     approach_step = 0.001  # m per control step in free space (60 mm/s)
     accel = 0.00005  # m per control step^2: velocity ramps so the held tool is not jerked loose
-    # The arm moves in control-step pulses (its joint targets change once per step); turning the
-    # hand faster than ~0.3 rad/s shakes the friction-held tool loose, so every rotation (and so
-    # the stroke speed around a curved surface) is limited to this rate.
+    # Every rotation (and so the stroke speed around a curved surface) is limited to this rate.
+    # Tuned when the arm still moved in control-step pulses (before the set-point ramp), which
+    # shook the friction-held tool loose above ~0.3 rad/s; not retuned since.
     rot_step = 0.0045  # rad per control step at most
     rot_accel = 0.0004  # rad per control step^2
     press_step = 0.00015  # m per control step while seeking contact

@@ -69,12 +69,13 @@ class InkLayer:
         return self.cells @ rot + (np.asarray(obj_pos) - head_pos) @ head_mat
 
     def step(
-        self, q_head: np.ndarray, head_half, normal_force: float, compression_m: float
+        self, q_head: np.ndarray | None, head_half, normal_force: float, compression_m: float
     ) -> float:
         """Advances the ink by one control step; returns the ink removed this step (cell units).
 
         ``q_head``: cell positions in the head frame (n, 3), the head's working face at
-        ``z = +head_half[2]``; ``normal_force``: tool-surface normal force (N);
+        ``z = +head_half[2]`` (may be None when ``normal_force`` is 0); ``normal_force``:
+        tool-surface normal force (N);
         ``compression_m``: the sponge's compression (m).
         """
         self.last_erased = 0.0

@@ -3,9 +3,9 @@
     python -m vtbench.tasks.wipe.measure --episodes 20
 
 Settings: O (each evaluation object at the training heights), G (each evaluation object at each
-unseen height), P (the representative object, displaced 2 cm up or down, alternating, at a
-seeded moment while the sponge is on the surface). Seeds start at 1_000_000 + 1000 * object index
-(index in the family's object table), so they never meet evaluation seeds.
+unseen height), P (the representative object, or ``--p-objects``, displaced 2 cm up or down,
+alternating, at a seeded moment while the sponge is on the surface). Seeds start at 1_000_000 +
+1000 * object index (index in the family's object table), so they never meet evaluation seeds.
 
 Printed: the success table (with Wilson 95 % intervals and the failure reasons), the effective
 contact ratio (fraction of steps with ``info["contact"]``, the task's interaction contact: sponge
@@ -82,7 +82,14 @@ def run_episode(env, expert, seed: int, perturb: str | None = None) -> dict:
     }
 
 
-def measure(episodes: int, settings: str, objects, embodiment: str, sensor: str) -> dict:
+def measure(
+    episodes: int,
+    settings: str,
+    objects,
+    embodiment: str,
+    sensor: str,
+    p_objects=(REPRESENTATIVE,),
+) -> dict:
     rows = []
     for setting in settings:
         cells = []
@@ -91,7 +98,7 @@ def measure(episodes: int, settings: str, objects, embodiment: str, sensor: str)
         elif setting == "G":
             cells = [(o, h, None) for o in objects for h in UNSEEN_HEIGHTS]
         elif setting == "P":
-            cells = [(REPRESENTATIVE, None, "P")]
+            cells = [(o, None, "P") for o in p_objects]
         for obj, height, pert in cells:
             env = gym.make(
                 "VT-Wipe-v0",
@@ -222,6 +229,11 @@ def main(argv=None):
     p.add_argument("--sensor", default="xense")
     p.add_argument("--json", default=None, help="write per-episode records here")
     p.add_argument(
+        "--p-objects",
+        default=REPRESENTATIVE,
+        help="comma-separated objects of the P setting (default: the representative one)",
+    )
+    p.add_argument(
         "--grip-damping",
         default="",
         help="comma-separated grasp friction dampings (1/s): run the creep/solver-cost study instead",
@@ -232,13 +244,16 @@ def main(argv=None):
         print(grip_damping_study(dampings, args.episodes))
         return
     objects = [o for o in args.objects.split(",") if o]
-    unknown = [o for o in objects if o not in OBJECTS]
+    p_objects = [o for o in args.p_objects.split(",") if o]
+    unknown = [o for o in objects + p_objects if o not in OBJECTS]
     if unknown:
         from vtbench.core.errors import unknown_name
 
         raise unknown_name("object", unknown[0], OBJECTS)
     t0 = time.perf_counter()
-    result = measure(args.episodes, args.settings.upper(), objects, args.embodiment, args.sensor)
+    result = measure(
+        args.episodes, args.settings.upper(), objects, args.embodiment, args.sensor, p_objects
+    )
     print(report(result))
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     if args.json:

@@ -137,11 +137,13 @@ class WipeObject:
         return z, self.radius_fn()(z)[0]
 
     # -- meshes --------------------------------------------------------------------------------
-    def visual_mesh(self, sections: int = 64) -> trimesh.Trimesh | None:
-        """Smooth visual surface (trimesh revolve of the profile); None for the box whiteboard."""
+    def visual_mesh(self, sections: int = 48, rings: int = 40) -> trimesh.Trimesh | None:
+        """Smooth visual surface (trimesh revolve of the profile at ``rings`` heights); None for
+        the box whiteboard. 48 sections keep the chords within 0.13 mm of the widest vase's
+        circle; the triangle count is what software rendering pays for."""
         if self.kind == KIND_VASE:
             f = self.radius_fn()
-            z = np.linspace(0.0, self.height, 80)
+            z = np.linspace(0.0, self.height, rings)
             r = f(z)[0]
             line = np.column_stack(
                 [np.concatenate([[0.0], r, [0.0]]), np.concatenate([[0.0], z, [self.height]])]

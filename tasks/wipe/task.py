@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -45,7 +46,7 @@ SPONGE_TRAVEL_M = 0.010  # compression range of the sponge joint
 SPONGE_TILT_RAD = 0.25  # tilt range of the sponge face
 SPONGE_TILT_DAMPING = 0.002  # N m s/rad (overdamped: the tilt mode stays off the 60 Hz rate)
 GRIP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-GRIP_CONDIM = 4
+GRIP_CONDIM = 3  # the handle covers the pad: its corner contacts' friction carries the torsion
 GRIP_SOLREF_FRICTION = (-1.0, -1000.0)  # friction damping 1000 1/s (the pads' own: 60)
 GRIP_SQUEEZE_M = 0.012  # commanded closing past contact per finger: ~6.5 N grip per pad
 
@@ -58,7 +59,6 @@ GRIP_MIN_N = 1.0  # a slip is motion while both pads still squeeze the tool this
 SLIP_LIMIT_M = 0.006  # tool displaced in the grasp by more than this: tool_slipped
 SLIP_LIMIT_RAD = 0.35
 GRID_U, GRID_V = 32, 16  # mark cells
-DECAL_U, DECAL_V = 16, 8  # visual decals (2 x 2 cells each)
 INK_RGB = np.array([0.08, 0.08, 0.12])
 
 # Placement: the marked face of every object faces the robot at about this x (world).
@@ -102,6 +102,37 @@ def _quat(mat) -> np.ndarray:
     return q
 
 
+def _ink_band_mesh(o: WipeObject, per_cell: int = 2):
+    """Vertices (n, 3), faces (m, 3) and texture coordinates (n, 2) of the ink mesh: a grid over
+    the mark cells' band (half a cell past the outer cells' centres), 0.4 mm outside the surface,
+    with a vertex every ``per_cell`` cells (the texture is linear in u and v, the surface follows
+    within 0.02 mm at that spacing). Texel (i + 1, j + 1) of the (GRID_U + 2) x (GRID_V + 2)
+    texture is centred on cell (i, j); its outer ring is the object's colour."""
+    (u0, u1), (v0, v1) = o.u_range, o.v_range
+    du, dv = (u1 - u0) / (GRID_U - 1), (v1 - v0) / (GRID_V - 1)
+    cu = np.linspace(0.0, GRID_U, GRID_U // per_cell + 1)  # in cells from the band's edge
+    cv = np.linspace(0.0, GRID_V, GRID_V // per_cell + 1)
+    gu, gv = np.meshgrid(u0 - du / 2 + cu * du, v0 - dv / 2 + cv * dv, indexing="ij")
+    p, n, _ = o.surface(gu, gv)
+    vert = (p + 0.0004 * n).reshape(-1, 3)
+    tu, tv = np.meshgrid((1.0 + cu) / (GRID_U + 2), (1.0 + cv) / (GRID_V + 2), indexing="ij")
+    uv = np.column_stack([tu.ravel(), tv.ravel()])
+    nu, nv = len(cu), len(cv)
+    idx = np.arange(nu * nv).reshape(nu, nv)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    face = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
+    # Wind every face so its normal points out of the object (toward the cameras).
+    e1, e2 = vert[face[:, 1]] - vert[face[:, 0]], vert[face[:, 2]] - vert[face[:, 0]]
+    inward = np.einsum("ij,ij->i", np.cross(e1, e2), n.reshape(-1, 3)[face[:, 0]]) < 0
+    face[inward] = face[inward][:, ::-1]
+    return vert, face, uv
+
+
+def _norm3(v) -> float:
+    """Length of a 3-vector (np.linalg.norm's overhead is most of the cost at this size)."""
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
 def _yaw_mat(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -114,8 +145,9 @@ def tcp_frame(normal: np.ndarray, tangent_v: np.ndarray, kind: int) -> np.ndarra
     direction u: down the profile on vases and the board (with the hand's x up, the xArm's J6
     runs into its -97 deg limit facing a vase; with x down it reaches all around it, wrist
     flipped), along the object's x on the plate (GRIPPER_DOWN). Turning the hand about the pads'
-    normal (yaw with a vertical grip axis) shakes the held tool far more under the arm's
-    control-step pulses than turning it about an axis in the pads' plane, hence this choice.
+    normal (yaw with a vertical grip axis) shook the held tool far more under the arm's
+    control-step pulses (before the set-point ramp) than turning it about an axis in the pads'
+    plane, hence this choice.
     """
     z = -np.asarray(normal, float)
     ref = np.asarray(tangent_v, float) * (1.0 if kind == KIND_PLATE else -1.0)
@@ -201,6 +233,9 @@ class WipeTask(Task):
     max_episode_steps = 1500
     privileged_dim = PRIVILEGED_DIM
     perturbation_body = "wipe/object"
+    # The arm's set-points ramp over each control step: a step change every 1/60 s jerks the
+    # friction-held tool and doubles the constraint solver's work on the grip (README, "Grasp").
+    setpoint_interpolation = "linear"
 
     def __init__(self, config):
         super().__init__(config)
@@ -244,7 +279,7 @@ class WipeTask(Task):
                 )
                 self._surface_geom_names.append(name)
         elif o.kind == KIND_PLATE:
-            m = o.visual_mesh(sections=48)
+            m = o.visual_mesh()
             spec.add_mesh(
                 name="wipe/plate",
                 uservert=m.vertices.ravel().tolist(),
@@ -291,49 +326,40 @@ class WipeTask(Task):
         if o.kind == KIND_VASE:
             add_visual_mesh(spec, body, "wipe/vase_visual", o.visual_mesh(), o.rgba)
 
-        # Mark cells and visual decals (2 x 2 cells each), slightly proud of the surface. The
-        # decals sit on their own child body: a body without collidable geoms is left out of the
-        # collision broad phase, which would otherwise sweep 128 more geoms every substep.
+        # Mark cells, and the ink as the cameras see it: one texture of the cells on a mesh over
+        # the band, 0.4 mm proud of the surface (one draw call; see _update_ink_texture).
         u = np.linspace(*o.u_range, GRID_U)
         v = np.linspace(*o.v_range, GRID_V)
         uu, vv = np.meshgrid(u, v, indexing="ij")
         self.cell_pos, self.cell_normal, _ = o.surface(uu.ravel(), vv.ravel())
-        du = (o.u_range[1] - o.u_range[0]) / DECAL_U
-        dv = (o.v_range[1] - o.v_range[0]) / DECAL_V
-        self._decal_names = []
-        marks = body.add_body(name="wipe/marks")
-        for i in range(DECAL_U):
-            for j in range(DECAL_V):
-                uc = o.u_range[0] + (i + 0.5) * du
-                vc = o.v_range[0] + (j + 0.5) * dv
-                p, n, t = (a[()] for a in o.surface(uc, vc))
-                p_u = o.surface(uc + 1e-4, vc)[0]
-                tu = (p_u - p) / np.linalg.norm(p_u - p)
-                width = np.linalg.norm(
-                    o.surface(uc + du / 2, vc)[0] - o.surface(uc - du / 2, vc)[0]
-                )
-                x = np.cross(t, n)
-                if np.dot(x, tu) < 0:
-                    x = -x
-                mat = np.column_stack([x, np.cross(n, x), n])
-                name = f"wipe/decal_{i}_{j}"
-                marks.add_geom(
-                    name=name,
-                    type=mujoco.mjtGeom.mjGEOM_BOX,
-                    size=[
-                        width / 2,
-                        dv / 2 * np.linalg.norm(o.surface(uc, vc + 1e-4)[0] - p) / 1e-4,
-                        0.0002,
-                    ],
-                    pos=(p + 0.0004 * n).tolist(),
-                    quat=_quat(mat).tolist(),
-                    rgba=[*INK_RGB, 1],
-                    contype=0,
-                    conaffinity=0,
-                    group=1,
-                    mass=0,
-                )
-                self._decal_names.append(name)
+        spec.add_texture(
+            name="wipe/ink",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=GRID_U + 2,
+            height=GRID_V + 2,
+            nchannel=3,
+        ).data = np.zeros((GRID_V + 2) * (GRID_U + 2) * 3, np.uint8).tobytes()
+        spec.add_material(name="wipe/ink", textures=["", "wipe/ink"])
+        vert, face, uv = _ink_band_mesh(o)
+        spec.add_mesh(
+            name="wipe/ink_band",
+            uservert=vert.ravel().tolist(),
+            userface=face.ravel().tolist(),
+            usertexcoord=uv.ravel().tolist(),
+            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,  # flat on the plate and board
+        )
+        # On its own child body: a body without collidable geoms is left out of the broad phase.
+        body.add_body(name="wipe/marks").add_geom(
+            name="wipe/ink_band",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname="wipe/ink_band",
+            material="wipe/ink",
+            rgba=[1, 1, 1, 1],
+            contype=0,
+            conaffinity=0,
+            group=1,
+            mass=0,
+        )
 
         # The tool, free: held only by the pads' friction. The sponge head is a child body on a
         # sprung slide joint along the approach axis (its compression), so the sponge's stiffness is
@@ -433,7 +459,11 @@ class WipeTask(Task):
         self._is_surface[self.surface_geoms] = True
         self._is_head = np.zeros(model.ngeom, bool)
         self._is_head[self.head_geom] = True
-        self.decals = np.array([model.geom(n).id for n in self._decal_names])
+        self.ink_texture = model.texture("wipe/ink").id
+        adr = int(model.tex_adr[self.ink_texture])
+        self._ink_texels = model.tex_data[adr : adr + (GRID_V + 2) * (GRID_U + 2) * 3].reshape(
+            GRID_V + 2, GRID_U + 2, 3
+        )
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.ink = InkLayer(self.cell_pos, self.obj.erase_length_m, self.obj.force_band)
         self._obj_rgb = np.array(self.obj.rgba[:3])
@@ -513,8 +543,8 @@ class WipeTask(Task):
         self._prev_progress = 0.0
         self._rel_pos = np.zeros(3)
         self._step_count = 0
-        self._decal_dirty = False
-        self._update_decals(model)
+        self._ink_dirty = False
+        self._update_ink_texture(scene)
 
     # -- per step --------------------------------------------------------------------------------
     def surface_force(self, data, contacts) -> float:
@@ -543,18 +573,22 @@ class WipeTask(Task):
         self._touch_age = 0 if contact_force > 0.0 else self._touch_age + 1
         # The pressing force is the sponge's spring force k * compression while the head touches
         # the object (it touched within the last few steps): the contact force of the control
-        # step's last substep alone chatters with the arm's control-step pulses (zero one step,
-        # twice the load the next) while the compression, which integrates it, does not.
+        # step's last substep alone is an instant's sample of a contact that bounces on the foam
+        # (it changes by 5 % of its mean from step to step, 18 % without the set-point ramp)
+        # while the compression, which integrates it, is steady.
         self._compression = max(0.0, -float(data.qpos[self.sponge_qadr]))
         touching = self._touch_age < TOUCH_MEMORY_STEPS
         force = SPONGE_STIFFNESS * self._compression if touching else 0.0
         self._force = force
         self._peak_force = max(self._peak_force, force)
-        head_pos = data.geom_xpos[self.head_geom]
-        head_mat = data.geom_xmat[self.head_geom].reshape(3, 3)
-        q = self.ink.cells_in_head(
-            data.xpos[self.obj_body], data.xmat[self.obj_body].reshape(3, 3), head_pos, head_mat
-        )
+        q = None  # the cells in the head frame matter only while the sponge presses
+        if force > 0.0:
+            q = self.ink.cells_in_head(
+                data.xpos[self.obj_body],
+                data.xmat[self.obj_body].reshape(3, 3),
+                data.geom_xpos[self.head_geom],
+                data.geom_xmat[self.head_geom].reshape(3, 3),
+            )
         self.ink.step(q, HEAD_HALF, force, self._compression)
         self._surface_contact = force > 0.05
         self._surface_steps += int(self._surface_contact)
@@ -567,34 +601,38 @@ class WipeTask(Task):
         if self._grasp_ref is not None:
             ref_pos, ref_mat = self._grasp_ref
             self._slip = rel_pos - ref_pos
-            c = (np.trace(ref_mat.T @ rel_mat) - 1.0) / 2.0
-            self._slip_angle = float(np.arccos(np.clip(c, -1.0, 1.0)))
+            c = (float(np.vdot(ref_mat, rel_mat)) - 1.0) / 2.0  # vdot = trace(ref^T rel)
+            self._slip_angle = math.acos(min(1.0, max(-1.0, c)))
         pads = scene.sensor.pads
         touching = [p.contact_body == self.tool_body for p in pads]
         gripped = all(touching) and min(p.normal_force for p in pads) > GRIP_MIN_N
         self._no_grip = 0 if any(touching) else self._no_grip + 1
         if not self._fail:
-            if self._no_grip >= DROP_STEPS or np.linalg.norm(rel_pos) > DROP_DISTANCE_M:
+            if self._no_grip >= DROP_STEPS or _norm3(rel_pos) > DROP_DISTANCE_M:
                 self._fail = "tool_dropped"
             elif gripped and (
-                np.linalg.norm(self._slip) > SLIP_LIMIT_M or self._slip_angle > SLIP_LIMIT_RAD
+                _norm3(self._slip) > SLIP_LIMIT_M or self._slip_angle > SLIP_LIMIT_RAD
             ):
                 self._fail = "tool_slipped"
-        # Decals are only looked at by the cameras (15 Hz): refresh them at most every 4th step.
-        self._decal_dirty |= self.ink.last_erased > 0.0
+        # The ink texture is only looked at by the cameras (15 Hz): refresh it at most every 4th
+        # step.
+        self._ink_dirty |= self.ink.last_erased > 0.0
         self._step_count += 1
-        if self._decal_dirty and self._step_count % 4 == 0:
-            self._update_decals(model)
-            self._decal_dirty = False
+        if self._ink_dirty and self._step_count % 4 == 0:
+            self._update_ink_texture(scene)
+            self._ink_dirty = False
 
-    def _update_decals(self, model):
-        ink = self.ink.ink.reshape(DECAL_U, 2, DECAL_V, 2).mean(axis=(1, 3)).ravel()
-        marked = self.ink.marked.reshape(DECAL_U, 2, DECAL_V, 2).any(axis=(1, 3)).ravel()
-        k = np.clip(ink * 2.0, 0.0, 1.0)[:, None]  # a half-inked patch looks fully marked
-        rgba = model.geom_rgba[self.decals]
-        rgba[:, :3] = k * INK_RGB + (1.0 - k) * self._obj_rgb
-        rgba[:, 3] = np.where(marked & (ink > 0.02), 1.0, 0.0)
-        model.geom_rgba[self.decals] = rgba
+    def _update_ink_texture(self, scene):
+        """One texel per mark cell (a border of the object's colour around them): ink colour where
+        a cell is marked, blended toward the object's colour as it is wiped off (a half-inked
+        cell looks fully marked)."""
+        ink = self.ink.ink
+        k = np.where(self.ink.marked & (ink > 0.02), np.clip(ink * 2.0, 0.0, 1.0), 0.0)
+        rgb = k[:, None] * INK_RGB + (1.0 - k[:, None]) * self._obj_rgb
+        texels = np.rint(255.0 * rgb).astype(np.uint8).reshape(GRID_U, GRID_V, 3)
+        self._ink_texels[...] = np.rint(255.0 * self._obj_rgb).astype(np.uint8)
+        self._ink_texels[1:-1, 1:-1] = texels.transpose(1, 0, 2)  # rows along v, columns along u
+        scene.changed_textures.add(self.ink_texture)
 
     def interaction_contact(self, model, data, scene):
         """Sponge on the object: the pads hold the eraser throughout, so that is the contact."""
@@ -618,7 +656,7 @@ class WipeTask(Task):
                 "surface_contact_steps": float(self._surface_steps),
                 "patch_cells": float(self.ink.patch.sum()),
                 "sponge_compression_mm": self._compression * 1e3,
-                "tool_slip_mm": float(np.linalg.norm(self._slip) * 1e3),
+                "tool_slip_mm": _norm3(self._slip) * 1e3,
             },
         )
 
@@ -635,7 +673,7 @@ class WipeTask(Task):
             "erase_gain": 20.0 * gain,
             "in_band_contact": 0.05 * float(lo <= f <= hi),
             "excess_force": -0.05 * max(0.0, f - hi) / hi,
-            "tool_slip": -0.2 * float(np.linalg.norm(self._slip)) / SLIP_LIMIT_M,
+            "tool_slip": -0.2 * _norm3(self._slip) / SLIP_LIMIT_M,
             "success": 5.0 * float(evaluation.success),
         }
 

@@ -111,6 +111,27 @@ def test_object_sets_and_height_offset():
     assert env.observation_space.contains(obs)
 
 
+def test_cameras_see_the_ink_fade():
+    """The ink texture follows the cells, and the env re-uploads it: a wiped band renders
+    differently, and restoring the ink restores the frame."""
+    env = gym.make("VT-Wipe-v0", object="plate", obs_mode="state", render_mode="rgb_array")
+    env.reset(seed=1)
+    task, scene = env.unwrapped.task, env.unwrapped.scene
+    dark = task._ink_texels.max(axis=-1) < 64
+    assert dark.sum() == np.count_nonzero(task.ink.marked)
+    inked = env.render()
+    saved = task.ink.ink.copy()
+    task.ink.ink[:] = 0.0
+    task._update_ink_texture(scene)
+    wiped = env.render()
+    assert not (task._ink_texels.max(axis=-1) < 64).any()
+    assert np.count_nonzero(np.abs(wiped.astype(int) - inked).max(axis=-1) > 40) >= 5
+    task.ink.ink[:] = saved
+    task._update_ink_texture(scene)
+    assert np.array_equal(env.render(), inked)
+    env.close()
+
+
 # -- failure rules ---------------------------------------------------------------------------------
 def _push(env, speed_m, steps):
     _, info = env.reset(seed=0)
