@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py  # noqa: F401  (a declared dependency: fail, never skip)
 import numpy as np
@@ -171,6 +172,12 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)  # the collector, its forkserver and workers
         proc.wait()
+    # SIGKILL lands asynchronously: let the workers that held temp files die before resuming.
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(
+        C._pid_alive(C.temp_file_pid(p)) for p in store.temp_files(out)
+    ):
+        time.sleep(0.05)
     partial = _slot_files(out)
     assert 1 <= len(partial) < 2 * per_object, "the kill should land mid-collection"
     first = {f: store.sha256_file(out / f) for f in partial}
@@ -263,3 +270,18 @@ def test_resume_with_other_settings_is_refused(dataset_copy):
     )
     with pytest.raises(ValueError, match="image_size: 32 -> 64"):
         C.collect(cfg)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_zombie_worker_counts_as_dead():
+    """A killed worker lingers as a zombie until it is reaped; its temp files must still go."""
+    assert C._pid_alive(os.getpid())
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and C._pid_alive(child.pid):
+        time.sleep(0.01)  # exited but not reaped (no wait() yet): a zombie
+    try:
+        assert not C._pid_alive(child.pid)
+        assert Path(f"/proc/{child.pid}").exists()  # still in the process table
+    finally:
+        child.wait()

@@ -503,13 +503,29 @@ class CollectSummary:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs. A killed process stays in the process table as a zombie
+    until its parent reaps it (a collection worker killed with its forkserver waits for init);
+    on Linux that counts as dead."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in ("Z", "X")
+
+
+def temp_file_pid(path: Path) -> int:
+    """The pid in a temporary episode file's name (``<name>.tmp-<pid>-<token>``); 0 if none."""
+    try:
+        return int(path.name.split(store.TMP_MARK, 1)[1].split("-", 1)[0])
+    except (IndexError, ValueError):
+        return 0
 
 
 def _acquire_lock(root: Path) -> Path:
@@ -532,10 +548,7 @@ def remove_stale_temp_files(root: Path) -> list[Path]:
     """Removes temporary files of processes that no longer run (an interrupted episode write)."""
     removed = []
     for p in store.temp_files(root):
-        try:
-            pid = int(p.name.split(store.TMP_MARK, 1)[1].split("-", 1)[0])
-        except (IndexError, ValueError):
-            pid = 0
+        pid = temp_file_pid(p)
         if pid and _pid_alive(pid) and pid != os.getpid():
             continue
         try:
