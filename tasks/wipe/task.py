@@ -106,7 +106,7 @@ def _ink_band_mesh(o: WipeObject, per_cell: int = 2):
     """Vertices (n, 3), faces (m, 3) and texture coordinates (n, 2) of the ink mesh: a grid over
     the mark cells' band (half a cell past the outer cells' centres), 0.4 mm outside the surface,
     with a vertex every ``per_cell`` cells (the texture is linear in u and v, the surface follows
-    within 0.02 mm at that spacing). Texel (i + 1, j + 1) of the (GRID_U + 2) x (GRID_V + 2)
+    within 0.03 mm at that spacing). Texel (i + 1, j + 1) of the (GRID_U + 2) x (GRID_V + 2)
     texture is centred on cell (i, j); its outer ring is the object's colour."""
     (u0, u1), (v0, v1) = o.u_range, o.v_range
     du, dv = (u1 - u0) / (GRID_U - 1), (v1 - v0) / (GRID_V - 1)
@@ -234,7 +234,7 @@ class WipeTask(Task):
     privileged_dim = PRIVILEGED_DIM
     perturbation_body = "wipe/object"
     # The arm's set-points ramp over each control step: a step change every 1/60 s jerks the
-    # friction-held tool and doubles the constraint solver's work on the grip (README, "Grasp").
+    # friction-held tool and costs the solver extra Newton iterations (README, "Set-point ramp").
     setpoint_interpolation = "linear"
 
     def __init__(self, config):

@@ -31,9 +31,10 @@ class PhysicsConfig:
     so the servos see a step every 1/60 s. ``"linear"`` (first-order hold): they ramp from the
     previous control step's values to the new ones over the substeps, reaching them on the last,
     as an arm controller interpolates a 60 Hz command stream for its kHz servo loop. The ramp
-    spares the servos and a friction-held tool the per-step force pulse, and with it most of the
-    constraint solver's Newton iterations; it delays each command by half a control step, which
-    a task's expert has to be tuned for (hence a per-task choice: ``Task.setpoint_interpolation``).
+    spares the servos and a friction-held tool the per-step force pulse, and the constraint solver
+    the extra Newton iterations that follow each step change; it delays each command by half a
+    control step, which a task's expert has to be tuned for (hence a per-task choice:
+    ``Task.setpoint_interpolation``).
     """
 
     control_hz: float = 60.0
