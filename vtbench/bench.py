@@ -58,7 +58,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--rounds",
         type=int,
         default=3,
-        help="interleaved repeats of every workload (each rate is from the median round)",
+        help="interleaved repeats of every workload (each block's time is its median over them)",
     )
     p.add_argument(
         "--reference",

@@ -467,6 +467,7 @@ class WipeTask(Task):
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.ink = InkLayer(self.cell_pos, self.obj.erase_length_m, self.obj.force_band)
         self._obj_rgb = np.array(self.obj.rgba[:3])
+        self._ink_texels[...] = np.rint(255.0 * self._obj_rgb).astype(np.uint8)  # the border
         self._priv_static = self._static_privileged()
         v_index = np.tile(np.arange(GRID_V), GRID_U)  # cells are u-major
         self._halves = (
@@ -623,14 +624,13 @@ class WipeTask(Task):
             self._ink_dirty = False
 
     def _update_ink_texture(self, scene):
-        """One texel per mark cell (a border of the object's colour around them): ink colour where
-        a cell is marked, blended toward the object's colour as it is wiped off (a half-inked
-        cell looks fully marked)."""
+        """One texel per mark cell (inside the border of the object's colour written at bind): ink
+        colour where a cell is marked, blended toward the object's colour as it is wiped off (a
+        half-inked cell looks fully marked)."""
         ink = self.ink.ink
         k = np.where(self.ink.marked & (ink > 0.02), np.clip(ink * 2.0, 0.0, 1.0), 0.0)
         rgb = k[:, None] * INK_RGB + (1.0 - k[:, None]) * self._obj_rgb
         texels = np.rint(255.0 * rgb).astype(np.uint8).reshape(GRID_U, GRID_V, 3)
-        self._ink_texels[...] = np.rint(255.0 * self._obj_rgb).astype(np.uint8)
         self._ink_texels[1:-1, 1:-1] = texels.transpose(1, 0, 2)  # rows along v, columns along u
         scene.changed_textures.add(self.ink_texture)
 

@@ -272,7 +272,11 @@ def test_resume_with_other_settings_is_refused(dataset_copy):
         C.collect(cfg)
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.skipif(
+    not Path("/proc/self/stat").exists(),
+    reason="a zombie is told apart by its /proc/<pid>/stat state; without /proc (macOS, Windows) "
+    "_pid_alive falls back to os.kill, which cannot, as its docstring says",
+)
 def test_a_zombie_worker_counts_as_dead():
     """A killed worker lingers as a zombie until it is reaped; its temp files must still go."""
     assert C._pid_alive(os.getpid())

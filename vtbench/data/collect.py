@@ -505,7 +505,8 @@ class CollectSummary:
 def _pid_alive(pid: int) -> bool:
     """Whether process ``pid`` still runs. A killed process stays in the process table as a zombie
     until its parent reaps it (a collection worker killed with its forkserver waits for init);
-    on Linux that counts as dead."""
+    on Linux that counts as dead. Without ``/proc`` only ``os.kill`` is asked, which cannot tell
+    a zombie from a running process."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -40,34 +40,14 @@ def cpu_info() -> tuple[str, str]:
     return model or "unknown", flags
 
 
-@functools.lru_cache(maxsize=1)
-def git_commit() -> str:
-    """The commit of the checkout vtbench is imported from ('unknown' outside a checkout)."""
+def _git(*args: str) -> str | None:
+    """stdout of ``git args`` in the checkout vtbench is imported from; None if git fails there."""
     import vtbench
 
     root = Path(vtbench.__file__).resolve().parents[1]
     try:
         out = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = out.stdout.strip()
-    return commit if out.returncode == 0 and commit else "unknown"
-
-
-def uncommitted_changes() -> bool | None:
-    """Whether tracked files of the checkout differ from its commit (None outside a checkout)."""
-    import vtbench
-
-    root = Path(vtbench.__file__).resolve().parents[1]
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", str(root), *args],
             capture_output=True,
             text=True,
             timeout=10,
@@ -75,7 +55,20 @@ def uncommitted_changes() -> bool | None:
         )
     except (OSError, subprocess.SubprocessError):
         return None
-    return bool(out.stdout.strip()) if out.returncode == 0 else None
+    return out.stdout if out.returncode == 0 else None
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str:
+    """The commit of the checkout vtbench is imported from ('unknown' outside a checkout)."""
+    commit = (_git("rev-parse", "HEAD") or "").strip()
+    return commit or "unknown"
+
+
+def uncommitted_changes() -> bool | None:
+    """Whether tracked files of the checkout differ from its commit (None outside a checkout)."""
+    out = _git("status", "--porcelain", "--untracked-files=no")
+    return None if out is None else bool(out.strip())
 
 
 def library_versions() -> dict[str, Any]:
