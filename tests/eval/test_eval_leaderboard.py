@@ -82,12 +82,34 @@ def test_check_fails_when_the_protocol_changed(board, tmp_path):
 def test_check_uses_a_binomial_tolerance_off_machine(board, tmp_path):
     d, path, doc = copy_board(board, tmp_path)
     doc["provenance"]["mujoco"] = "0.0.1"
+    # A file recorded before cpu_isa existed: its instruction sets are read from the raw flags.
+    del doc["provenance"]["cpu_isa"]
     doc["provenance"]["cpu_flags"] = "sse2"
     path.write_text(json.dumps(doc))
     report = leaderboard.check(d)
     text = report.text()
     assert "binomial tolerance" in text and "mujoco: recorded '0.0.1'" in text
+    assert "CPU instruction sets differ" in text
     assert report.ok, text
+
+
+def test_require_exact_fails_off_machine(board, tmp_path):
+    d, path, doc = copy_board(board, tmp_path)
+    doc["provenance"]["numpy"] = "0.0.1"
+    path.write_text(json.dumps(doc))
+    report = leaderboard.check(d, require_exact=True)
+    assert not report.ok
+    assert "cannot compare bit-exactly here" in report.text()
+    assert "numpy: recorded '0.0.1'" in report.text()
+
+
+def test_cpu_flags_outside_the_instruction_sets_do_not_break_exactness(board, tmp_path):
+    d, path, doc = copy_board(board, tmp_path)
+    doc["provenance"]["cpu_flags"] += " ibrs_made_up_mitigation"
+    path.write_text(json.dumps(doc))
+    report = leaderboard.check(d, require_exact=True)
+    assert report.ok, report.text()
+    assert "episodes identical" in report.text()
 
 
 def test_binomial_acceptance():

@@ -76,6 +76,8 @@ def test_local_run_records_everything(local_run, tiny_worklist):
         "torch",
         "cpu_model",
         "cpu_flags",
+        "cpu_isa",
+        "scipy",
         "python",
         "protocol",
         "agent",

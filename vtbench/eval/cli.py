@@ -92,6 +92,12 @@ def add_commands(sub) -> None:
     c.add_argument("--backend", default="local", choices=("local", "process", "ray"))
     c.add_argument("--workers", type=int, default=1)
     c.add_argument("--ray-address", default=None)
+    c.add_argument(
+        "--require-exact",
+        action="store_true",
+        help="fail unless the comparison is bit-exact (same library versions and CPU "
+        "instruction sets as recorded) instead of falling back to a binomial tolerance",
+    )
     c.set_defaults(func=cmd_leaderboard_check)
     a = lb_sub.add_parser(
         "add", parents=[common], help="copy a finished run's results.json into leaderboard/results/"
@@ -452,7 +458,9 @@ def cmd_leaderboard_check(args) -> int:
     bad = _unreadable_results(results_files(args.dir))
     if bad:
         return _error(bad)
-    report = check(args.dir, args.backend, args.workers, args.ray_address)
+    report = check(
+        args.dir, args.backend, args.workers, args.ray_address, require_exact=args.require_exact
+    )
     print(report.text())
     if report.ok:
         print(f"leaderboard check passed ({report.checked} results file(s))")

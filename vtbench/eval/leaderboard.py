@@ -12,7 +12,9 @@ list and compares with what was committed:
 - where the run is bit-reproducible (same MuJoCo and numpy versions, CPU flags and architecture as
   recorded in the provenance), every per-episode outcome and every table number must be identical;
 - where it is not, each cell's success count must lie inside a binomial tolerance (the central 95%
-  range of Binomial(n, p) with p estimated from the committed count), and the report says so.
+  range of Binomial(n, p) with p estimated from the committed count), and the report says so. The
+  tolerance is for users on other machines; ``require_exact`` (``--require-exact``, which the
+  project's CI passes) fails instead, so a regression cannot hide behind a version drift.
 
 Any difference fails (exit code 1) with a readable diff.
 """
@@ -355,6 +357,7 @@ def check(
     workers: int = 1,
     ray_address: str | None = None,
     files: list[Path] | None = None,
+    require_exact: bool = False,
 ) -> CheckReport:
     """Re-runs every committed ``ci`` results file and compares; see the module docstring."""
     from vtbench.agents.registry import checkpoint_hash
@@ -452,7 +455,8 @@ def check(
                 episode_lines.append(f"{key}: " + "; ".join(d))
         if not differences:
             report.info(
-                f"{name}: bit-reproducible setting (same MuJoCo, numpy, CPU flags): "
+                f"{name}: bit-reproducible setting (same library versions and CPU instruction "
+                f"sets): "
                 f"comparing {len(current)} episodes exactly"
             )
             if episode_lines:
@@ -467,6 +471,14 @@ def check(
                 )
             if not episode_lines and not tdiff:
                 report.info(f"ok   {name}: {len(current)} episodes identical")
+            continue
+        if require_exact:
+            report.fail(
+                f"{name}: cannot compare bit-exactly here ({'; '.join(differences)}). Install "
+                f"with the repository's constraints (pip install -c constraints.txt -e .) on a "
+                f"CPU with the recorded instruction sets, or re-make the committed results on "
+                f"this machine (vtbench evaluate ... then vtbench leaderboard add)"
+            )
             continue
         report.info(
             f"{name}: not bit-reproducible here ({'; '.join(differences)}); using a "

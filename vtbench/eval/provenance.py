@@ -10,9 +10,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-# Fields whose difference makes a MuJoCo run not bit-reproducible: results may change across
-# MuJoCo / numpy versions and instruction sets.
-REPRODUCIBILITY_FIELDS = ("mujoco", "numpy", "cpu_flags", "machine")
+# Fields whose difference makes a run not bit-reproducible: results change across MuJoCo, numpy,
+# scipy and torch versions, and across the vector instruction sets numpy's kernels and OpenBLAS
+# dispatch on at run time (an AVX-512 host sums float arrays in another order than an AVX2 one).
+REPRODUCIBILITY_FIELDS = ("mujoco", "numpy", "scipy", "torch", "cpu_isa", "machine")
+# /proc/cpuinfo flags naming vector or arithmetic instruction-set extensions. Other flags
+# (security mitigations such as ibrs or ssbd, virtualisation, power management) change no result.
+_ISA_FLAG_PREFIXES = (
+    "sse", "ssse", "avx", "fma", "f16c", "bmi", "amx", "sha", "aes", "vaes", "vpclmul",
+    "pclmul", "gfni", "popcnt", "abm", "lzcnt", "movbe", "adx", "mmx", "3dnow", "xop", "neon",
+    "asimd", "sve", "fp",
+)  # fmt: skip
 
 
 def _version(dist: str) -> str | None:
@@ -38,6 +46,11 @@ def cpu_info() -> tuple[str, str]:
         elif key in ("flags", "Features") and not flags:
             flags = " ".join(sorted(value.split()))
     return model or "unknown", flags
+
+
+def isa_flags(flags: str) -> str:
+    """The instruction-set extensions among a space-separated ``/proc/cpuinfo`` flag list."""
+    return " ".join(f for f in flags.split() if f.startswith(_ISA_FLAG_PREFIXES))
 
 
 def _git(*args: str) -> str | None:
@@ -78,6 +91,7 @@ def library_versions() -> dict[str, Any]:
         "vtbench": vtbench.__version__,
         "mujoco": _version("mujoco"),
         "numpy": _version("numpy"),
+        "scipy": _version("scipy"),
         "torch": _version("torch"),
         "gymnasium": _version("gymnasium"),
         "python": platform.python_version(),
@@ -101,6 +115,7 @@ def provenance(
         "checkpoint_sha256": checkpoint_sha256,
         "cpu_model": model,
         "cpu_flags": flags,
+        "cpu_isa": isa_flags(flags),
         "machine": platform.machine(),
         "platform": platform.platform(),
         "python_implementation": sys.implementation.name,
@@ -119,11 +134,19 @@ def reproducibility_differences(recorded: dict[str, Any], current: dict[str, Any
     diffs = []
     for key in REPRODUCIBILITY_FIELDS:
         a, b = recorded.get(key), current.get(key)
+        if key == "cpu_isa" and "cpu_isa" not in recorded:
+            # Results recorded before cpu_isa existed: their ISA is in the raw flags.
+            a, b = (
+                isa_flags(recorded.get("cpu_flags") or ""),
+                isa_flags(current.get("cpu_flags") or ""),
+            )
         if a != b:
-            if key == "cpu_flags":
+            if key == "cpu_isa":
                 fa, fb = set((a or "").split()), set((b or "").split())
                 only_a, only_b = sorted(fa - fb)[:8], sorted(fb - fa)[:8]
-                diffs.append(f"cpu_flags differ (recorded only: {only_a}; here only: {only_b})")
+                diffs.append(
+                    f"CPU instruction sets differ (recorded only: {only_a}; here only: {only_b})"
+                )
             else:
                 diffs.append(f"{key}: recorded {a!r}, here {b!r}")
     return diffs
