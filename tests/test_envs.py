@@ -206,3 +206,19 @@ def test_reset_leaves_nothing_of_the_previous_episode(env_id):
             break
     used.close()
     fresh.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_random_actions_make_no_progress(env_id):
+    """``progress`` measures the task's objective: uniform random actions, which never solve a
+    task, must not score it (a plug dropped beside its port, an object turning as it falls)."""
+    env = gym.make(env_id, obs_mode="state")
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+            done = terminated or truncated
+        assert info["progress"] < 0.1, (seed, info["progress"], info["fail"])
+    env.close()

@@ -90,7 +90,8 @@ class AdjustTask(Task):
     **Success.** The object's rotation relative to the gripper about the pad normal is at least
     60 degrees (the paper's threshold) while both pads touch it and it is at rest relative to the
     gripper (slower than 20 deg/s), for 15 consecutive control steps (0.25 s). ``progress`` is
-    min(1, |rotation| / 60 deg). The rotation is the angle of the object's long axis, projected on
+    min(1, |rotation| / 60 deg) while both pads touch the object, and 0 otherwise (a dropped
+    object turns as it falls). The rotation is the angle of the object's long axis, projected on
     the pads' plane (the hand's x-z plane), from its start direction; positive is free end down.
 
     **Failure.** ``dropped``: neither pad touches the object for 5 consecutive control steps;
@@ -303,7 +304,8 @@ class AdjustTask(Task):
         return Evaluation(
             success=self._held_steps >= HOLD_STEPS and not fail,
             fail=fail,
-            progress=float(min(1.0, abs(rot_deg) / ROTATION_GOAL_DEG)),
+            # A dropped object turns as it falls: rotation counts only while held.
+            progress=float(min(1.0, abs(rot_deg) / ROTATION_GOAL_DEG)) if both else 0.0,
             extra={
                 "rotation_deg": rot_deg,
                 "rotation_rate_deg_s": rate_deg,

@@ -98,7 +98,9 @@ class AssemblyTask(Task):
 
     **Success.** The plug is home: depth of the pin tips below the port face within 1 mm of the
     plug length, pin axis within 0.6 mm of the socket axis, tilt under 4 deg, for 5 consecutive
-    control steps, with no failure. ``progress`` = insertion depth / plug length, in [0, 1].
+    control steps, with no failure. ``progress`` = insertion depth / plug length, in [0, 1],
+    while the pin axis is within the clearance plus 0.6 mm of the socket axis (the pins are in
+    their holes), and 0 otherwise: a plug dropped beside the port is below its face too.
 
     **Failure.** ``jammed``: the port pushes on the plug with more than ``jam_force_n`` (2.5 N,
     below the grasp's slip force) for 0.25 s while it is not home; ``dropped``: no pad has
@@ -410,6 +412,9 @@ class AssemblyTask(Task):
     def evaluate(self, model, data, scene):
         L = self.obj.plug_length
         depth, lateral, tilt, _ = self.plug_state(data)
+        # Depth counts only while the pins are in their holes: a plug dropped beside the port
+        # is below the face too.
+        inside = np.abs(lateral).max() <= self.config.clearance_m + ALIGN_TOL
         home = depth >= L - INSERT_TOL and np.abs(lateral).max() <= ALIGN_TOL and tilt <= TILT_TOL
         self._home_steps = self._home_steps + 1 if home else 0
         force = float(np.linalg.norm(self.port_force))
@@ -426,7 +431,7 @@ class AssemblyTask(Task):
         return Evaluation(
             success=self._home_steps >= SUCCESS_STEPS and not fail,
             fail=fail,
-            progress=float(np.clip(depth / L, 0.0, 1.0)),
+            progress=float(np.clip(depth / L, 0.0, 1.0)) if inside else 0.0,
             extra={
                 "depth": depth,
                 "lateral_offset": float(np.linalg.norm(lateral)),

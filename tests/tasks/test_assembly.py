@@ -210,6 +210,8 @@ def test_the_aligned_plug_goes_home_under_a_moderate_push():
 
 
 def test_success_needs_full_depth_for_consecutive_steps():
+    """Home needs full depth over the socket; depth beside the port (a dropped plug) is no
+    progress."""
     env = make("usb_red")
     env.reset(seed=0)
     base = env.unwrapped
@@ -217,9 +219,14 @@ def test_success_needs_full_depth_for_consecutive_steps():
     port_p, port_r = d.xpos[task.port_body].copy(), d.xmat[task.port_body].reshape(3, 3).copy()
     a = task.qadr
     L = task.obj.plug_length
-    for depth, home in ((L - 2e-3, False), (L - 0.2e-3, True)):
+    beside = 5e-3  # pin axis this far from the socket axis: on the table next to the port
+    for depth, lateral, home in (
+        (L - 2e-3, 0.0, False),
+        (L - 0.2e-3, 0.0, True),
+        (L, beside, False),
+    ):
         task._home_steps = 0
-        d.qpos[a : a + 3] = port_p + port_r @ np.array([0.0, 0.0, L - depth])
+        d.qpos[a : a + 3] = port_p + port_r @ np.array([lateral, 0.0, L - depth])
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, port_r.reshape(-1))
         d.qpos[a + 3 : a + 7] = quat
@@ -229,7 +236,7 @@ def test_success_needs_full_depth_for_consecutive_steps():
             ev = task.evaluate(m, d, base.scene)
         assert ev.extra["depth"] == pytest.approx(depth, abs=1e-9)
         assert ev.success == home
-        assert ev.progress == pytest.approx(min(1.0, depth / L))
+        assert ev.progress == pytest.approx(min(1.0, depth / L) if lateral == 0.0 else 0.0)
 
 
 # -- perturbation -----------------------------------------------------------------------------
