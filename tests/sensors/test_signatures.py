@@ -7,6 +7,7 @@ import pytest
 
 from vtbench.sensors.probe import BenchConfig, ProbeBench, squeeze_box
 from vtbench.sensors.specs import SENSORS
+from vtbench.sim.gripper import LINK_HALF_THICKNESS_M
 
 
 def curl(field: np.ndarray) -> float:
@@ -79,3 +80,47 @@ def test_every_sensor_spec_runs_on_the_bench(name):
     spec = SENSORS[name]
     assert field.shape == (spec.rows, spec.cols, 3) and field.dtype == np.float32
     assert field[..., 2].max() > 0
+
+
+# -- no tunnelling ---------------------------------------------------------------------------
+
+
+def _press_trace(bench: ProbeBench, force_n: float, speed_m_s: float, steps: int = 90):
+    """Steps ``force_n`` onto the pad from 2 mm above, the indenter already moving at
+    ``speed_m_s`` toward it; returns (deepest tip position below the pad surface over the
+    press (m), the last 30 fields)."""
+    m, d = bench.model, bench.data
+    z = m.joint("bench/z").id
+    bench.reset()
+    d.qvel[m.jnt_dofadr[z]] = -speed_m_s
+    d.ctrl[bench.acts["z"]] = -force_n
+    deepest, fields = 0.0, []
+    for _ in range(steps):
+        fields.append(bench._step())
+        tip = d.qpos[m.jnt_qposadr[z]] - bench.tip_half_height
+        deepest = max(deepest, bench.pad_pos[2] - tip)
+    return deepest, fields[-30:]
+
+
+@pytest.mark.parametrize("indenter", ["sphere", "flat", "cylinder"])
+@pytest.mark.parametrize("speed_m_s", [0.0, 1.0])
+def test_nothing_passes_through_a_pad(indenter, speed_m_s):
+    """Presses and strikes up to 30 N (several times the damage load; 1 m/s is beyond the arm's
+    0.6 m/s) stop in the gel or on the rigid backing behind it, short of the backing's mid-plane
+    (past which a box contact pushes an object out through the back), and the pad reads them.
+    Without the backing a 6 N step of the sphere (4 N of the flat punch) went through the 3 mm
+    gel box and fell away, and the field read zero."""
+    bench = ProbeBench(BenchConfig(indenter=indenter))
+    stop = bench.spec_t.thickness_m + LINK_HALF_THICKNESS_M
+    for force in (5.0, 10.0, 20.0, 30.0):
+        deepest, fields = _press_trace(bench, force, speed_m_s)
+        assert deepest < stop, (force, deepest)
+        assert max(np.abs(f[..., 2]).max() for f in fields) > 0.1, force
+
+
+@pytest.mark.parametrize("name", sorted(SENSORS))
+def test_no_sensor_lets_a_30_n_strike_through(name):
+    bench = ProbeBench(BenchConfig(sensor=name))
+    deepest, fields = _press_trace(bench, 30.0, 1.0)
+    assert deepest < bench.spec_t.thickness_m + LINK_HALF_THICKNESS_M, deepest
+    assert np.abs(fields[-1][..., 2]).max() > 0.1

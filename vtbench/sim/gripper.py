@@ -11,6 +11,13 @@ object. Marker displacement fields are reported in this frame.
 Each pad has:
 - a colliding gel box whose contact stiffness is set directly through a negative ``solref``
   (-stiffness, -damping), so that newton-scale forces indent it by about a millimetre like real gel;
+- a rigid backing box behind the gel (hidden group 3), as the acrylic plate a real gel is bonded
+  to. MuJoCo's gel contact is soft in time (its reference dynamics ring at about 12 Hz whatever the
+  mass), so a hard strike overshoots the 3 mm gel; and it resolves a box contact along the axis of
+  least penetration, so an object driven past the gel box's mid-plane was pushed out through its
+  back and the pad read nothing (a 6 N step of a 6 mm sphere, 4 N of a flat punch). The stiff
+  backing stops such strikes within a few millimetres. Loads the gel carries never reach it, so
+  it changes no contact of ordinary use;
 - a non-colliding frame geom on the gel surface that carries MuJoCo's native ``tactile`` sensor on a
   builtin plate mesh with one taxel per marker (the plate's vertices lie in the geom's y-z plane, so
   the frame geom's x axis is the pad normal);
@@ -32,6 +39,7 @@ PAD_BIT = 2
 LINK_BIT = 4
 
 SIDES = ("left", "right")
+LINK_HALF_THICKNESS_M = 0.004  # finger link behind the gel, along the squeeze axis
 
 
 @dataclass(frozen=True)
@@ -47,6 +55,10 @@ class GripperConfig:
     pad_solref: tuple[float, float] = (-6000.0, -60.0)
     pad_solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
     pad_friction: tuple[float, float, float] = (1.2, 0.02, 0.0001)
+    # The rigid plate behind the gel: a time constant of two 600 Hz physics steps, the stiffest
+    # contact MuJoCo resolves stably.
+    backing_solref: tuple[float, float] = (2.0 / 600, 1.0)
+    backing_solimp: tuple[float, ...] = (0.99, 0.999, 0.001, 0.5, 2.0)
     finger_mass_kg: float = 0.05
     hand_mass_kg: float = 0.5
 
@@ -114,11 +126,11 @@ def add_gripper(
         )
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
         # Finger link: a bar from the palm to the tip, set back behind the gel surface.
-        link_y = sign * (gel + 0.004)
+        link_y = sign * (gel + LINK_HALF_THICKNESS_M)
         finger.add_geom(
             name=f"{prefix}finger_{side}_link",
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[0.009, 0.004, (tip_z - 0.024) / 2],
+            size=[0.009, LINK_HALF_THICKNESS_M, (tip_z - 0.024) / 2],
             pos=[0, link_y, 0.024 + (tip_z - 0.024) / 2],
             mass=config.finger_mass_kg,
             rgba=[0.35, 0.35, 0.38, 1],
@@ -147,6 +159,20 @@ def add_gripper(
             friction=list(config.pad_friction),
             solref=list(config.pad_solref),
             solimp=list(config.pad_solimp),
+            priority=1,
+        )
+        # The rigid plate the gel is bonded to, filling the finger link's depth behind it.
+        pad.add_geom(
+            name=f"{prefix}pad_{side}_backing",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[length / 2, width / 2, LINK_HALF_THICKNESS_M],
+            pos=[0, 0, -gel - LINK_HALF_THICKNESS_M],
+            mass=0.0,
+            group=3,
+            contype=PAD_BIT,
+            conaffinity=OBJECT_BIT,
+            solref=list(config.backing_solref),
+            solimp=list(config.backing_solimp),
             priority=1,
         )
         mesh_name = f"{prefix}pad_{side}_plate"
