@@ -218,7 +218,8 @@ def render(directory: str | Path | None = None) -> Path:
         "",
         "Add a run with `vtbench evaluate --agent NAME --protocol P --out DIR` then "
         "`vtbench leaderboard add DIR` and `vtbench leaderboard render`. CI runs "
-        "`vtbench leaderboard check`, which re-runs every committed `ci` result.",
+        "`vtbench leaderboard check --require-exact`, which re-runs every committed `ci` result "
+        "and compares it bit-exactly.",
         "",
     ]
     if not order:
