@@ -53,6 +53,8 @@ F_INSERT = 1.6  # N pushed while inserting
 F_SPIKE = 2.2  # N: retreat reflex (the jam limit is 2.5 N)
 SPIRAL_PITCH = 0.4e-3  # m between spiral turns (< 2 x clearance)
 SPIRAL_SPEED = 0.08e-3  # m per control step along the spiral
+RETREAT_STEP = 0.0016  # m per control step backing away from the face
+ESCAPE_STEP = 0.0095  # m per control step while the port rises into the plug (the arm's limit)
 
 
 class AssemblyExpert(ScriptedExpert):
@@ -147,7 +149,10 @@ class AssemblyExpert(ScriptedExpert):
         strain = self._strain(obs)
         # Inside the socket a strained gel is eased (below), elsewhere it is a reason to back off.
         spike = axial > F_SPIKE or (strain > 0.8 and self.phase != "insert")
-        if abs(est[2] - self.face_z) > 0.0002 or (spike and self.phase != "retreat"):
+        # How far the port face rose since the last step: a port driven into the plug loads the
+        # gel past its damage limit within a step or two unless the hand outruns it.
+        rise = est[2] - self.face_z
+        if abs(rise) > 0.0002 or (spike and self.phase != "retreat"):
             self.face_z = est[2]
             self.set_phase("retreat")
         if self.phase == "retreat":
@@ -158,7 +163,10 @@ class AssemblyExpert(ScriptedExpert):
                 self._rebase(obs)
                 self.centre = None
                 self.set_phase("align")
-            return self.action(self._move(tip, goal, 0.0016, gain=0.6), w)
+            # Outrun a rising port, but come back down at the usual pace: the arm overshoots.
+            escape = rise > 0.0002 and goal[2] > tip[2]
+            max_step = ESCAPE_STEP if escape else RETREAT_STEP
+            return self.action(self._move(tip, goal, max_step, gain=0.6), w)
 
         rot, yaw_err = self._rot(priv)
         if self.phase == "align":
