@@ -35,6 +35,29 @@ SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)
+class WristCameraConfig:
+    """Where the wrist camera sits on the hand and what it sees (a RealSense D405-like mount).
+
+    As on a real wrist camera bracket, the camera is offset from the gripper axis along hand +x (the
+    side the fingers do not slide toward), level with the back of the palm, and looks along the
+    approach direction, tilted toward the axis by ``tilt_deg``: the optical axis crosses the gripper
+    axis ``pos_m[0] / tan(tilt)`` beyond the camera (about 0.11 m past the TCP by default). The
+    fingertips then enter at the bottom edge, the workpiece between and beyond them fills the frame,
+    and the arm or handle behind the palm stays out of view. Image up is hand +x. Visual only: a
+    camera adds nothing to the physics.
+    """
+
+    pos_m: tuple[float, float, float] = (0.06, 0.0, 0.0)  # in the hand frame
+    tilt_deg: float = 18.0
+    fovy_deg: float = 70.0
+
+    def xyaxes(self) -> list[float]:
+        """Camera x (image right) = hand +y; y (image up) = hand +x turned by the tilt about y."""
+        t = np.deg2rad(self.tilt_deg)
+        return [0.0, 1.0, 0.0, float(np.cos(t)), 0.0, float(np.sin(t))]
+
+
+@dataclass(frozen=True)
 class GripperConfig:
     """Geometry and drive of the parallel-jaw gripper (SI units)."""
 
@@ -49,6 +72,7 @@ class GripperConfig:
     pad_friction: tuple[float, float, float] = (1.2, 0.02, 0.0001)
     finger_mass_kg: float = 0.05
     hand_mass_kg: float = 0.5
+    wrist_camera: WristCameraConfig = WristCameraConfig()
 
 
 @dataclass(frozen=True)
@@ -93,12 +117,12 @@ def add_gripper(
         conaffinity=OBJECT_BIT,
     )
     hand.add_site(name=f"{prefix}tcp", pos=[0, 0, config.palm_offset_m], size=[0.003, 0, 0])
-    # Wrist camera behind the palm, looking along +z at the fingertips (cameras look along their -z).
+    cam = config.wrist_camera
     hand.add_camera(
         name=f"{prefix}wrist_cam",
-        pos=[0.06, 0, -0.01],
-        xyaxes=[0, -1, 0, -0.5, 0, -0.866],
-        fovy=75,
+        pos=list(cam.pos_m),
+        xyaxes=cam.xyaxes(),
+        fovy=cam.fovy_deg,
     )
 
     joints, acts, bodies, geoms, sites, frames, sensors = [], [], [], [], [], [], []
