@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "vtbench.eval.cli",
     "vtbench.data.cli",
     "vtbench.bench",
+    "vtbench.sim.wrist",
 )
 
 
