@@ -5,11 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from vtbench.tasks.adjust.task import PRIVILEGED
 
 from vtbench.agents.scripted import ScriptedExpert
-
-# Privileged vector layout (AdjustTask.privileged).
-P_ANGLE, P_RATE, P_REL, P_STAND_DZ, P_FREE_LEN, P_HALF_W, P_START, P_WIDTH0 = 0, 1, 2, 5, 6, 7, 8, 9
 
 
 class AdjustExpert(ScriptedExpert):
@@ -47,15 +45,16 @@ class AdjustExpert(ScriptedExpert):
         self.cmd = None
 
     def act(self, obs):
-        p = obs["privileged"]
+        p = PRIVILEGED.read(obs["privileged"])
         pos = obs["proprio"][:3].astype(float)
-        angle, rate = float(p[P_ANGLE]), float(p[P_RATE])
+        angle, rate = float(p["angle"]), float(p["rate"])
         loads = min(_normal_sum(obs["tactile_left"]), _normal_sum(obs["tactile_right"]))
         if self.width is None:
             self.load0 = max(loads, 1e-6)
-            self.width = float(p[P_WIDTH0])  # keep the start squeeze while lifting
+            self.width = float(p["start_width"])  # keep the start squeeze while lifting
             # Lowest point of the swung object: free length plus its half width below the TCP.
-            need = float(p[P_STAND_DZ] + p[P_FREE_LEN] + p[P_HALF_W]) + self.lift_margin
+            need = float(p["stand_below_tcp"] + p["free_length"] + p["half_width"])
+            need += self.lift_margin
             self.lift_z = float(pos[2]) + max(0.0, need)
             self.cmd = pos.copy()  # the TCP target the env integrates from our deltas
             self.set_phase("lift")

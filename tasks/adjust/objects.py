@@ -37,8 +37,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
-from vtbench.sim.xarm7 import ARM_BIT
+from vtbench.sim.held_tool import Collision
 
 _Y90 = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]  # rotates a z-axis geom onto x
 # Grip-point sphere radius: well above the deepest gel indentation (~2 mm at full squeeze), and
@@ -53,8 +52,8 @@ ROUND_ROLLING_M = 0.0002  # rolling resistance arm of a round surface on the gel
 FOOTPRINT_SOLIMP = (0.0001, 0.0001, 0.001, 0.5, 2.0)
 # contype, conaffinity of the shape: it collides with the table, the stand, the finger links and
 # the arm, never with the gel pads.
-SHAPE_BITS = (0, OBJECT_BIT | LINK_BIT | ARM_BIT)
-PAD_ONLY_BITS = (0, PAD_BIT)  # collide with the gel pads only
+SHAPE_BITS = (0, Collision.OBJECT | Collision.LINK | Collision.ARM)
+PAD_ONLY_BITS = (0, Collision.PAD)  # collide with the gel pads only
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import (
     GRIPPER_DOWN,
@@ -18,14 +19,18 @@ from vtbench.core.task import (
     Task,
     TcpStart,
 )
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
+from vtbench.sim import held_tool
+from vtbench.sim.held_tool import Collision
 
 from .objects import EVAL_OBJECTS, OBJECTS, TRAIN_OBJECTS, add_object
 
 ROTATION_GOAL_DEG = 60.0  # the paper's success threshold on the in-hand pose change
 HOLD_STEPS = 15  # control steps (0.25 s) the rotated object must stay held and at rest
 REST_RATE_DEG_S = 20.0  # "at rest" relative to the gripper: slower than this
-DROP_STEPS = 5  # control steps with neither pad on the object that count as dropped
+DROP = held_tool.DropRule(steps=5)  # control steps with neither pad on the object: dropped
+PRIVILEGED = PrivilegedLayout.parse(
+    "angle rate com_in_hand(3) stand_below_tcp free_length half_width start_angle start_width"
+)
 START_Z_M = 0.17  # TCP height at the start (m above the table)
 START_GRIP_MARGIN = 2.5  # start squeeze: this many times the grip at which the object turns
 START_GRIP_RANGE_N = (1.0, 3.0)  # ... within these per-pad forces
@@ -100,6 +105,11 @@ class AdjustTask(Task):
     e.g. when the held object is driven into the stand. Squeezing too hard is no failure by itself,
     but the object then never turns (no progress); too loose and it slides out (dropped).
 
+    **Privileged vector** (10, ``PRIVILEGED``): ``angle`` rotation (rad) and its ``rate``
+    (rad/s), ``com_in_hand`` the object's centre of mass in the hand frame (3, m),
+    ``stand_below_tcp`` the stand top minus the TCP height, ``free_length`` of the object beyond
+    the pads' centres, ``half_width``, ``start_angle`` (rad) and ``start_width`` command.
+
     **Perturbations.** The paper runs no P protocol for adjustment. The perturbation body is the
     object (``adjust/object``), so env perturbations (push, friction or mass scale) act on it; a
     friction scale changes the pad contact (it lives on the object's grip-point geoms).
@@ -148,7 +158,7 @@ class AdjustTask(Task):
     train_objects = TRAIN_OBJECTS
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 600
-    privileged_dim = 10
+    privileged_layout = PRIVILEGED
     perturbation_body = "adjust/object"
 
     # -- scene -------------------------------------------------------------------------------------
@@ -176,8 +186,8 @@ class AdjustTask(Task):
             size=list(STAND_HALF_M),
             rgba=[0.55, 0.5, 0.42, 1],
             friction=[0.8, 0.005, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | PAD_BIT | LINK_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
         )
         spec.option.noslip_iterations = NOSLIP_ITERATIONS
         # Start squeeze: a margin over the per-pad force at which gravity's moment about the pads
@@ -188,9 +198,8 @@ class AdjustTask(Task):
 
     def bind(self, model, scene):
         self.body = model.body("adjust/object").id
-        jnt = model.joint("adjust/object_free").id
-        self.qadr = int(model.jnt_qposadr[jnt])
-        self.dadr = int(model.jnt_dofadr[jnt])
+        self.watch = held_tool.GripWatch(DROP)
+        self.qadr, self.dadr = held_tool.free_joint(model, "adjust/object_free")
         self.stand_mocap = int(model.body_mocapid[model.body("adjust/stand").id])
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.hand_body = model.body(scene.gripper.hand_body).id
@@ -208,9 +217,8 @@ class AdjustTask(Task):
         lo, hi = TRAIN_HEIGHT_RANGE
         offset = rng.uniform(lo, hi) if c.height_offset is None else c.height_offset
         self.height_offset = float(offset)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-        touch = self.obj.width_m / self.gripper.max_opening_m
+        rz = held_tool.yaw_mat(yaw)
+        touch = held_tool.gripper_width(self.obj.width_m, self.gripper)
         # Per-finger position error of the squeeze: force = kp * error.
         squeeze = self.start_grip_n / self.gripper.finger_kp / (self.gripper.max_opening_m / 2)
         self.start_width = max(0.0, touch - squeeze)
@@ -232,11 +240,9 @@ class AdjustTask(Task):
         bz = np.cross(axis, hy)
         rot = np.column_stack([axis, hy, bz])
         com = tcp + self.grip_offset * axis - obj.contact_offset_m * hy
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, rot.reshape(-1))
         q = self.qadr
         data.qpos[q : q + 3] = com
-        data.qpos[q + 3 : q + 7] = quat
+        data.qpos[q + 3 : q + 7] = held_tool.mat_to_quat(rot)
         data.qvel[self.dadr : self.dadr + 6] = 0.0
         # Support block under the swing region, yawed with the object's horizontal direction.
         ahead = np.array([axis[0], axis[1], 0.0])
@@ -245,11 +251,11 @@ class AdjustTask(Task):
         centre = tcp + STAND_AHEAD_M * ahead
         data.mocap_pos[self.stand_mocap] = [centre[0], centre[1], self.stand_top - STAND_HALF_M[2]]
         yaw = math.atan2(ahead[1], ahead[0])
-        data.mocap_quat[self.stand_mocap] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        data.mocap_quat[self.stand_mocap] = held_tool.yaw_quat(yaw)
         mujoco.mj_forward(model, data)
         self.free_length = obj.length_m / 2 + self.grip_offset
         self._held_steps = 0
-        self._off_steps = 0
+        self.watch.reset()
         self.max_rotation_deg = 0.0
         self._rot_cache = (-1.0, (0.0, 0.0))
 
@@ -290,14 +296,14 @@ class AdjustTask(Task):
         self.max_rotation_deg = max(self.max_rotation_deg, abs(rot_deg))
         on = self._pads_on_object(scene)
         both = on[0] and on[1]
-        self._off_steps = 0 if (on[0] or on[1]) else self._off_steps + 1
+        dropped = self.watch.update(scene.sensor.pads, self.body)
         turned = abs(rot_deg) >= ROTATION_GOAL_DEG
         rest = abs(rate_deg) < REST_RATE_DEG_S
         self._held_steps = self._held_steps + 1 if (turned and both and rest) else 0
         grip = max(p.normal_force for p in scene.sensor.pads)
         fail = ""
-        if self._off_steps >= DROP_STEPS:
-            fail = "dropped"
+        if dropped:
+            fail = dropped
         elif self.obj.crush_force_n is not None and grip > self.obj.crush_force_n:
             fail = "crushed"
         return Evaluation(
@@ -326,17 +332,15 @@ class AdjustTask(Task):
         tcp = data.site_xpos[self.tcp_site]
         hand = data.site_xmat[self.tcp_site].reshape(3, 3)
         rel = hand.T @ (data.xpos[self.body] - tcp)
-        return np.array(
-            [
-                angle,
-                rate,
-                *rel,
-                self.stand_top - tcp[2],
-                self.free_length,
-                self.obj.width_m / 2,
-                self._start_angle,
-                self.start_width,
-            ]
+        return PRIVILEGED.pack(
+            angle=angle,
+            rate=rate,
+            com_in_hand=rel,
+            stand_below_tcp=self.stand_top - tcp[2],
+            free_length=self.free_length,
+            half_width=self.obj.width_m / 2,
+            start_angle=self._start_angle,
+            start_width=self.start_width,
         )
 
     def expert(self):

@@ -21,19 +21,10 @@ limits) spikes, the expert retreats, re-baselines and starts over.
 from __future__ import annotations
 
 import numpy as np
+from vtbench.tasks.assembly.task import PRIVILEGED, grip_command
 
-from vtbench.agents.scripted import ScriptedExpert, normal_load
+from vtbench.agents.scripted import ScriptedExpert, normal_load, peak_shear, shear_mean
 from vtbench.sensors.specs import get_sensor
-from vtbench.sim.gripper import GripperConfig
-
-GRIP_FORCE_N = 2.5  # per finger, as the task squeezes at the start
-
-
-def grip_command(grip_thickness: float, config: GripperConfig = GripperConfig()) -> float:
-    """Width command that squeezes a plug of this grip thickness with GRIP_FORCE_N per finger."""
-    touch = grip_thickness / config.max_opening_m
-    return max(0.0, touch - 2 * GRIP_FORCE_N / (config.finger_kp * config.max_opening_m))
-
 
 # Tactile calibration per sensor, fitted against the measured port force while scripted moves
 # pressed a held plug on the port face and into a socket wall: mm of mean shear along the finger
@@ -77,13 +68,16 @@ class AssemblyExpert(ScriptedExpert):
         self.relief = 0
 
     # -- tactile read-out ------------------------------------------------------------------------
+    @staticmethod
+    def _raw(obs) -> np.ndarray:
+        """Summed shear along the fingers, shear difference across them, normal-load difference."""
+        left, right = obs["tactile_left"], obs["tactile_right"]
+        ml, mr = shear_mean(left), shear_mean(right)
+        return np.array([ml[0] + mr[0], ml[1] - mr[1], normal_load(left) - normal_load(right)])
+
     def _loads(self, obs):
         """(axial, lateral across the pads, lateral along the pad normal) in N, hand frame."""
-        left, right = obs["tactile_left"], obs["tactile_right"]
-        ml = left[..., :2].reshape(-1, 2).mean(axis=0)
-        mr = right[..., :2].reshape(-1, 2).mean(axis=0)
-        nl, nr = normal_load(left), normal_load(right)
-        raw = np.array([ml[0] + mr[0], ml[1] - mr[1], nl - nr])
+        raw = self._raw(obs)
         if self.base is None:
             self.base = raw.copy()
         d = raw - self.base
@@ -94,15 +88,13 @@ class AssemblyExpert(ScriptedExpert):
         """Peak marker displacement over the sensor's damage limits (the gel's own safety margin)."""
         peak = 0.0
         for f in (obs["tactile_left"], obs["tactile_right"]):
-            shear = float(np.sqrt((f[..., 0] ** 2 + f[..., 1] ** 2).max()))
-            peak = max(peak, float(f[..., 2].max()) / self.limits[0], shear / self.limits[1])
+            peak = max(
+                peak, float(f[..., 2].max()) / self.limits[0], peak_shear(f) / self.limits[1]
+            )
         return peak
 
     def _rebase(self, obs):
-        left, right = obs["tactile_left"], obs["tactile_right"]
-        ml = left[..., :2].reshape(-1, 2).mean(axis=0)
-        mr = right[..., :2].reshape(-1, 2).mean(axis=0)
-        raw = np.array([ml[0] + mr[0], ml[1] - mr[1], normal_load(left) - normal_load(right)])
+        raw = self._raw(obs)
         self.base = raw if self.base is None else 0.8 * self.base + 0.2 * raw
 
     # -- helpers ---------------------------------------------------------------------------------
@@ -111,9 +103,10 @@ class AssemblyExpert(ScriptedExpert):
 
     def _rot(self, priv):
         """Yaw toward the socket (the plugs are symmetric under a half turn) and tilt upright."""
-        ox, oz = priv[3:6], priv[6:9]
+        ox, oz = priv["object_x"], priv["object_z"]
         yaw_obj = np.arctan2(ox[1], ox[0])
-        yaw_port = np.arctan2(priv[13], priv[12])
+        cos_sin = priv["estimate_yaw_cos_sin"]
+        yaw_port = np.arctan2(cos_sin[1], cos_sin[0])
         err = (yaw_port - yaw_obj + np.pi / 2) % np.pi - np.pi / 2
         rot = np.array([0.0, 0.0, np.clip(0.3 * err, -0.004, 0.004)])
         tilt = np.array([oz[1], -oz[0]])  # oz x (0, 0, 1): the axis that rights the object
@@ -127,11 +120,13 @@ class AssemblyExpert(ScriptedExpert):
 
     # -- policy ----------------------------------------------------------------------------------
     def act(self, obs):
-        priv = obs["privileged"]
-        tip, est = priv[0:3].astype(float), priv[9:12].astype(float)
-        err_bound = float(priv[20])
+        priv = PRIVILEGED.read(obs["privileged"])
+        tip, est = priv["tip"].astype(float), priv["port_estimate"].astype(float)
+        err_bound = float(priv["estimate_error"])
         if self.phase == "start":
-            self.width = grip_command(float(priv[16]))  # keep squeezing as at the start
+            self.width = grip_command(
+                float(priv["grip_thickness"])
+            )  # keep squeezing as at the start
             self._loads(obs)
             self.face_z = est[2]
             self.set_phase("align")

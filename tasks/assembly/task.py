@@ -9,11 +9,13 @@ import mujoco
 import numpy as np
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT, GripperConfig
+from vtbench.sim import held_tool
+from vtbench.sim.gripper import GripperConfig
+from vtbench.sim.held_tool import Collision
 
-from .expert import grip_command
 from .objects import (
     CAVITY_EXTRA,
     EVAL_OBJECTS,
@@ -23,8 +25,6 @@ from .objects import (
     port_boxes,
 )
 
-PORT_BIT = 16  # the port collides with the plug, pads, finger links and arm, never the table
-ARM_BIT = 8
 PORT_BASE_Z = 0.04  # port face height above the table at height_offset = 0
 PORT_CENTRE = (0.06, 0.0)
 START_TCP = (0.0, 0.0, 0.22)
@@ -36,7 +36,18 @@ PORT_MASS = 20.0  # kg: a heavy fixture
 PORT_SERVO_HZ = 8.0  # critically damped height servo: stiffness 5e4 N/m, a smooth follower
 FRICTION_DAMPING = 600.0  # 1/s, rib-pad friction rows: one physics step (1/600 s) to stick
 JAM_STEPS = 15  # 0.25 s over the jam force while not inserted
-DROP_STEPS = 15
+DROP = held_tool.DropRule(steps=15)  # no pad on the plug for 0.25 s
+GRIP_FORCE_N = 2.5  # per finger, squeezed from the start
+PRIVILEGED = PrivilegedLayout.parse(
+    "tip(3) object_x(3) object_z(3) port_estimate(3) estimate_yaw_cos_sin(2) plug_length "
+    "clearance grip_thickness mass height_offset two_pin estimate_error"
+)
+
+
+def grip_command(grip_thickness: float, config: GripperConfig = GripperConfig()) -> float:
+    """Width command that squeezes a plug of this grip thickness with GRIP_FORCE_N per finger."""
+    touch = held_tool.gripper_width(grip_thickness, config)
+    return max(0.0, touch - 2 * GRIP_FORCE_N / (config.finger_kp * config.max_opening_m))
 
 
 @dataclass(frozen=True)
@@ -61,17 +72,6 @@ class AssemblyConfig:
         check_range("yaw_range_rad", self.yaw_range_rad, 0.0, 0.6)
         check_range("estimate_error_m", self.estimate_error_m, 0.0, 5.0 * MM)
         check_range("jam_force_n", self.jam_force_n, 1.0, 100.0)
-
-
-def _yaw_mat(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _quat(mat: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat).reshape(-1))
-    return q
 
 
 @register_task
@@ -111,10 +111,12 @@ class AssemblyTask(Task):
     teleporting through the plug.
     The privileged port estimate follows the moved port (with the same seeded error).
 
-    **Observation extras.** ``privileged`` (21): plug tip centre (3), object x and z axes (6),
-    port mouth estimate (3), estimate yaw (cos, sin), plug length, clearance, grip thickness,
-    mass, port height offset, two-pin flag, estimate error bound. ``info`` adds ``depth``,
-    ``lateral_offset``, ``tilt``, ``port_force`` (N, port on plug) and ``height_offset``.
+    **Observation extras.** ``privileged`` (21, ``PRIVILEGED``): ``tip`` plug tip centre (3),
+    ``object_x`` and ``object_z`` axes (3 each), ``port_estimate`` port mouth estimate (3),
+    ``estimate_yaw_cos_sin`` (2), ``plug_length``, ``clearance``, ``grip_thickness``, ``mass``,
+    ``height_offset`` of the port, ``two_pin`` flag, ``estimate_error`` bound. ``info`` adds
+    ``depth``, ``lateral_offset``, ``tilt``, ``port_force`` (N, port on plug) and
+    ``height_offset``.
 
     | object | plug | pin section (mm) | plug length (mm) | housing w x t x h (mm) | mass (g) | grip friction | pin friction | set |
     | --- | --- | --- | --- | --- | --- | --- | --- | --- |
@@ -138,7 +140,7 @@ class AssemblyTask(Task):
     train_objects = TRAIN_OBJECTS
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 1200
-    privileged_dim = 21
+    privileged_layout = PRIVILEGED
     perturbation_body = "assembly/port_mount"
 
     # -- scene -----------------------------------------------------------------------------------
@@ -162,8 +164,8 @@ class AssemblyTask(Task):
             mass=0.7 * obj.mass,
             rgba=list(obj.rgba),
             friction=[obj.grip_friction, 0.01, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | PAD_BIT | LINK_BIT | PORT_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK | Collision.TASK,
             priority=2,
             **gel,
         )
@@ -182,8 +184,8 @@ class AssemblyTask(Task):
                     rgba=[0.1, 0.1, 0.1, 1.0],
                     friction=[obj.grip_friction, 0.02, 0.0001],
                     condim=4,
-                    contype=OBJECT_BIT,
-                    conaffinity=OBJECT_BIT | PAD_BIT | LINK_BIT | PORT_BIT,
+                    contype=Collision.OBJECT,
+                    conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK | Collision.TASK,
                     priority=2,
                     **gel,
                 )
@@ -210,8 +212,8 @@ class AssemblyTask(Task):
                 mass=plug_mass,
                 rgba=list(obj.pin_rgba),
                 friction=[obj.pin_friction, 0.005, 0.0001],
-                contype=OBJECT_BIT,
-                conaffinity=OBJECT_BIT | PAD_BIT | LINK_BIT | PORT_BIT,
+                contype=Collision.OBJECT,
+                conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK | Collision.TASK,
                 priority=2,
                 solref=[0.008, 1.0],
                 solimp=[0.99, 0.999, 0.0002, 0.5, 2.0],
@@ -261,8 +263,8 @@ class AssemblyTask(Task):
         lift.set_to_position(kp=PORT_MASS * omega**2, kv=2 * PORT_MASS * omega)
         port_common = dict(
             friction=[0.3, 0.005, 0.0001],
-            contype=PORT_BIT,
-            conaffinity=PAD_BIT | LINK_BIT | ARM_BIT,
+            contype=Collision.TASK,
+            conaffinity=Collision.PAD | Collision.LINK | Collision.ARM,
             solref=[0.008, 1.0],
             solimp=[0.99, 0.999, 0.0002, 0.5, 2.0],
             rgba=[0.92, 0.9, 0.85, 1.0],
@@ -296,15 +298,14 @@ class AssemblyTask(Task):
 
     def bind(self, model, scene):
         self.body = model.body("assembly/object").id
+        self.watch = held_tool.GripWatch(DROP)
         self.port_body = model.body("assembly/port").id
         self.mocap = int(model.body_mocapid[model.body("assembly/port_mount").id])
         pj = model.joint("assembly/port_lift").id
         self.port_qadr = int(model.jnt_qposadr[pj])
         self.port_dadr = int(model.jnt_dofadr[pj])
         self.port_act = model.actuator("assembly/port_servo").id
-        jnt = model.joint("assembly/free").id
-        self.qadr = int(model.jnt_qposadr[jnt])
-        self.dadr = int(model.jnt_dofadr[jnt])
+        self.qadr, self.dadr = held_tool.free_joint(model, "assembly/free")
         self.pin_geoms = np.array([model.geom(n).id for n in self._pin_names])
         self.obj_geoms = np.flatnonzero(model.geom_bodyid == self.body)
         self.port_geoms = np.array([model.geom(n).id for n in self._port_names])
@@ -338,7 +339,7 @@ class AssemblyTask(Task):
             h = float(rng.uniform(*TRAIN_HEIGHT_RANGE))
         self.height = float(h)
         pose = np.array([xy[0], xy[1], PORT_BASE_Z + h])
-        quat = _quat(_yaw_mat(yaw))
+        quat = held_tool.mat_to_quat(held_tool.yaw_mat(yaw))
         data.mocap_pos[self.mocap] = pose
         data.mocap_quat[self.mocap] = quat
         model.body_pos[self.port_body] = [xy[0], xy[1], 0.0]  # the env restores it at reset
@@ -359,13 +360,13 @@ class AssemblyTask(Task):
         origin = tcp_pos - rot @ np.array([dx, 0.0, self.obj.grip_z + dz])
         a = self.qadr
         data.qpos[a : a + 3] = origin
-        data.qpos[a + 3 : a + 7] = _quat(rot)
+        data.qpos[a + 3 : a + 7] = held_tool.mat_to_quat(rot)
         data.qvel[self.dadr : self.dadr + 6] = 0.0
         mujoco.mj_forward(model, data)
         self._state = None
         self._home_steps = 0
         self._jam_steps = 0
-        self._free_steps = 0
+        self.watch.reset()
         self.port_force = np.zeros(3)
 
     # -- measurements ----------------------------------------------------------------------------
@@ -416,13 +417,12 @@ class AssemblyTask(Task):
         self._jam_steps = (
             self._jam_steps + 1 if (force > self.config.jam_force_n and not home) else 0
         )
-        held = any(p.in_contact and p.contact_body == self.body for p in scene.sensor.pads)
-        self._free_steps = 0 if held else self._free_steps + 1
+        dropped = self.watch.update(scene.sensor.pads, self.body)
         fail = ""
         if self._jam_steps >= JAM_STEPS:
             fail = "jammed"
-        elif self._free_steps >= DROP_STEPS and not home:
-            fail = "dropped"
+        elif dropped and not home:
+            fail = dropped
         return Evaluation(
             success=self._home_steps >= SUCCESS_STEPS and not fail,
             fail=fail,
@@ -447,9 +447,6 @@ class AssemblyTask(Task):
         }
 
     def privileged(self, model, data):
-        """Plug tip centre (3), object x and z axes (6), port mouth estimate (3), estimate yaw
-        (cos, sin), plug length, clearance, grip thickness, object mass, port face height offset,
-        a two-pin flag and the bound of the estimate error (m)."""
         _, _, _, tip = self.plug_state(data)
         Ro = data.xmat[self.body].reshape(3, 3)
         p0, R = self._port_frame(data)
@@ -457,23 +454,19 @@ class AssemblyTask(Task):
         # Estimate of the socket centre (pin pattern centre) on the port face.
         centre = p0 + R @ np.array([*self.pin_xy.mean(axis=0), 0.0])
         est = centre + self.est_error
-        return np.concatenate(
-            [
-                tip,
-                Ro[:, 0],
-                Ro[:, 2],
-                est,
-                [np.cos(yaw), np.sin(yaw)],
-                [
-                    self.obj.plug_length,
-                    self.config.clearance_m,
-                    self.obj.grip_thickness,
-                    self.obj.mass,
-                    self.height,
-                    float(len(self.obj.pins) > 1),
-                    self.config.estimate_error_m,
-                ],
-            ]
+        return PRIVILEGED.pack(
+            tip=tip,
+            object_x=Ro[:, 0],
+            object_z=Ro[:, 2],
+            port_estimate=est,
+            estimate_yaw_cos_sin=[np.cos(yaw), np.sin(yaw)],
+            plug_length=self.obj.plug_length,
+            clearance=self.config.clearance_m,
+            grip_thickness=self.obj.grip_thickness,
+            mass=self.obj.mass,
+            height_offset=self.height,
+            two_pin=float(len(self.obj.pins) > 1),
+            estimate_error=self.config.estimate_error_m,
         )
 
     def expert(self):

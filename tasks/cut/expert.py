@@ -34,8 +34,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from vtbench.tasks.cut.task import PRIVILEGED
 
-from vtbench.agents.scripted import ScriptedExpert, shear_mean
+from vtbench.agents.scripted import AccelLimited, ScriptedExpert, axial_shear, peak_shear
 from vtbench.sensors.specs import get_sensor
 from vtbench.sim.gripper import GripperConfig
 
@@ -88,36 +89,20 @@ class CutExpert(ScriptedExpert):
         self.last_front = None
         self.cut_speed = 0.0
         self.load_peak = 0.0
-        self.prev_delta = np.zeros(3)
-        self.yaw_rate = 0.0
+        self.motion = AccelLimited(0.0002, per_axis=True)
+        self.yaw_turn = AccelLimited(YAW_ACCEL, size=1, per_axis=True)
 
     # -- sensing ---------------------------------------------------------------------------------
-    def _shear(self, obs) -> float:
-        return float(shear_mean(obs["tactile_left"])[0] + shear_mean(obs["tactile_right"])[0])
-
     def _load(self, obs) -> float:
-        return self.k_shear * (self.tare - self._shear(obs))
-
-    def _shear_peak(self, obs) -> float:
-        peaks = []
-        for key in ("tactile_left", "tactile_right"):
-            f = obs[key]
-            peaks.append(float(np.sqrt(f[..., 0] ** 2 + f[..., 1] ** 2).max()))
-        return max(peaks)
+        return self.k_shear * (self.tare - axial_shear(obs))
 
     # -- acting ----------------------------------------------------------------------------------
-    def _approach(self, current, target, vmax: float, accel: float = 0.0002) -> np.ndarray:
-        """A step toward ``target`` under a speed limit that lets the hand stop there smoothly."""
+    def _approach(self, current, target, vmax: float) -> np.ndarray:
+        """A step toward ``target`` under a speed limit that lets the hand stop there smoothly,
+        its change per step bounded (the knife's inertia loads the gel when the hand jerks)."""
         dist = float(np.linalg.norm(np.asarray(target) - np.asarray(current)))
-        step = min(vmax, math.sqrt(2.0 * accel * dist))
-        return self._smooth(self.toward(current, target, step), accel)
-
-    def _smooth(self, delta: np.ndarray, accel: float = 0.0002) -> np.ndarray:
-        """Limits the change of the commanded displacement per step (the knife's inertia loads the
-        gel when the hand jerks)."""
-        out = self.prev_delta + np.clip(delta - self.prev_delta, -accel, accel)
-        self.prev_delta = out
-        return out
+        step = min(vmax, math.sqrt(2.0 * self.motion.accel * dist))
+        return self.motion.follow(self.toward(current, target, step))
 
     def _grip(self, load: float) -> float:
         want = float(np.clip(BASE_GRIP_N + GRIP_PER_LOAD * max(load, 0.0), BASE_GRIP_N, MAX_GRIP_N))
@@ -129,12 +114,12 @@ class CutExpert(ScriptedExpert):
         return self.width
 
     def act(self, obs):
-        p = obs["privileged"].astype(float)
-        edge, edge_dir, blade_n = p[0:3], p[3:6], p[6:9]
-        cut_top, cut_n = p[9:12], _unit(p[12:15])
-        front_z, board_z, fraction = p[15], p[16], p[17]
+        p = PRIVILEGED.read(obs["privileged"].astype(float))
+        edge, edge_dir, blade_n = p["edge_pos"], p["edge_dir"], p["blade_normal"]
+        cut_top, cut_n = p["cut_top"], _unit(p["cut_normal"])
+        front_z, board_z, fraction = p["front_z"], p["board_z"], p["cut_fraction"]
         if self.tare is None:
-            self.tare = self._shear(obs)
+            self.tare = axial_shear(obs)
             self.width0 = float(obs["proprio"][9])
             # Fingers rest where BASE_GRIP_N balances the start command: keep that command.
             self.width_cmd0 = self.width0 - START_GRIP_N / self.n_per_width
@@ -150,8 +135,7 @@ class CutExpert(ScriptedExpert):
         yaw_err = math.atan2(bn[0] * cn[1] - bn[1] * cn[0], float(np.dot(bn, cn)))
         # Turn smoothly: the yaw rate ramps (a jerk of the hand twists the knife in the grip).
         want = float(np.clip(0.3 * yaw_err, -YAW_RATE, YAW_RATE))
-        self.yaw_rate += float(np.clip(want - self.yaw_rate, -YAW_ACCEL, YAW_ACCEL))
-        rot = np.array([0.0, 0.0, self.yaw_rate])
+        rot = np.array([0.0, 0.0, float(self.yaw_turn.follow([want])[0])])
         # Level the blade: the grip yields a little to torque about the pad normal, and a tilted
         # edge bears on the high end of the cut, which tilts it further. Rotate the hand about the
         # blade normal to keep the edge horizontal.
@@ -217,7 +201,8 @@ class CutExpert(ScriptedExpert):
             self.f_ref += 6.0 * dt
         elif self.cut_speed > 0.015:
             self.f_ref -= 3.0 * dt
-        if self._shear_peak(obs) > 0.6 * self.shear_limit_mm:
+        peak = max(peak_shear(obs["tactile_left"]), peak_shear(obs["tactile_right"]))
+        if peak > 0.6 * self.shear_limit_mm:
             self.f_ref -= 10.0 * dt
         self.f_ref = float(np.clip(self.f_ref, F_REF_START, F_REF_MAX))
         self.load_peak = max(self.load_peak, load)

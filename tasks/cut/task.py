@@ -11,14 +11,14 @@ import numpy as np
 from vtbench.tasks.cut.material import KNIVES, VEGETABLES, CutMaterial, MaterialParams
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
+from vtbench.sim import held_tool
+from vtbench.sim.held_tool import Collision
 
-# Collision bit of the cutting scene (board, vegetable, knife). Bits 1, 2, 4 and 8 are the table and
-# objects, the pads, the finger links and the arm: the arm never touches the board or the vegetable.
-CUT_BIT = 16
-FRONT_BIT = 32  # the cut front touches only the blade's edge (and the fingers)
+# The cutting scene (board, vegetable) is Collision.TASK: the arm never touches it. The cut front
+# is Collision.TASK_EXTRA: only the blade's edge (and the fingers) touch it.
 
 TRAIN_OBJECTS = ("cucumber", "chinese_yam", "carrot", "pepper", "banana")
 EVAL_OBJECTS = ("cucumber", "chinese_yam", "pepper", "banana")
@@ -31,12 +31,13 @@ SLOT_HALF_WIDTH = 0.0045  # half width of the cut slot in which the material mod
 # stays vertical.
 FRONT_HALF_WIDTH = 0.015
 KNIFE_CLEARANCE = 0.035  # blade edge height above the object's top at the start (m)
-DROP_STEPS = 30  # control steps (0.5 s) the knife must be lost (no pad contact, or slipped)
-MAX_SLIP_M = 0.015  # knife slip in the grip (relative to the grasp) that counts as lost
+# dropped: lost for 0.5 s (30 control steps): no pad on the knife, or it slipped 15 mm in the grip.
+DROP = held_tool.DropRule(steps=30, lost_slip_m=0.015)
 START_GRIP_N = 4.0  # grip force per finger the start squeeze builds up
-GRIP_DAMPING_SCALE = 5.0  # pad-handle contact damping relative to the pads' own
+# Pad-handle contacts: five times the pads' damping (see the class docstring).
+GRIP = held_tool.GripContact(condim=4, damping_scale=5.0, exclude=True)
 FRONT_MASS = 0.02  # kg, moving mass of the sprung cut front
-PRIVILEGED = (
+PRIVILEGED = PrivilegedLayout.parse(
     "edge_pos(3) edge_dir(3) blade_normal(3) cut_top(3) cut_normal(3) front_z board_z "
     "cut_fraction radius blade_half_length"
 )
@@ -62,10 +63,6 @@ class CutConfig:
         check_range("yaw_range_rad", self.yaw_range_rad, 0.0, 0.8)
         check_range("success_fraction", self.success_fraction, 0.5, 1.0)
         check_range("release_force_n", self.release_force_n, 0.0, 5.0)
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
 _ALONG_Y = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]  # geom z axis -> body -y
@@ -96,7 +93,10 @@ class CutTask(Task):
     the force rises with the engaged chord and drops when the blade goes through. Outside a 9 mm
     slot around the mark the vegetable is rigid for the blade: a blade beside the mark rests on it.
     The pad-handle contacts are explicit pairs with the pads' stiffness and friction and 5x their
-    damping (see ``_add_grip_pairs``).
+    damping: with the pads' own, the two fingers squeezing the free knife settle, in many arm
+    postures and always on the handheld device, into a ~20 Hz limit cycle of about 0.5 mm that
+    shakes it down through the grip at several mm/s; with 5x it creeps under 0.5 mm/s at a 12 N
+    load (``vtbench.sim.held_tool.GripContact``).
 
     **Randomization.** Board position uniform in a square of side ``2 * placement_range_m`` (3 cm
     default), yaw uniform in ``+-yaw_range_rad`` (0.3 rad; the knife must turn with it). The hand
@@ -111,9 +111,9 @@ class CutTask(Task):
     crush force for 50 ms; ``stuck``: for 1 s the knife presses with more than 1.5x the force a
     sawn cut of the current layer needs (and at least 4 N) without cutting a layer (e.g. pushing
     without sawing, or beside the mark); ``dropped``: for 0.5 s (30 control steps) no pad touches
-    the knife or it has slipped more than 15 mm in the grip; ``sensor_damage`` (env rule): gel
-    deformation over the sensor's limit (shear of an excessive cutting load, or the knife twisting
-    in the grip).
+    the knife or it has slipped more than 15 mm in the grip (``vtbench.sim.held_tool.DropRule``);
+    ``sensor_damage`` (env rule): gel deformation over the sensor's limit (shear of an excessive
+    cutting load, or the knife twisting in the grip).
 
     **Perturbations.** The perturbation body is ``cut/board`` (board and vegetable together); the
     P protocol displaces it 2 cm up or down during the cut: down breaks contact (the expert comes
@@ -144,9 +144,11 @@ class CutTask(Task):
     | knife (training) | 50 x 34 x 33 | 130 x 55 x 2.0 | 1.00 | 0.15 |
     | small_knife (unseen) | 40 x 29 x 30 | 90 x 46 x 1.5 | 0.85 | 0.075 |
 
-    Privileged vector (20): blade edge centre (3), edge direction (3), blade normal (3), top of
-    the vegetable at the mark (3), normal of the marked plane (3), cut-front height, board-top
-    height, cut fraction, object radius, blade half length (world frame, metres).
+    Privileged vector (20, ``PRIVILEGED``): ``edge_pos`` blade edge centre (3), ``edge_dir`` edge
+    direction (3), ``blade_normal`` (3), ``cut_top`` top of the vegetable at the mark (3),
+    ``cut_normal`` normal of the marked plane (3), ``front_z`` cut-front height, ``board_z``
+    board-top height, ``cut_fraction``, ``radius`` of the object, ``blade_half_length`` (world
+    frame, metres).
     """
 
     name = "cut"
@@ -159,7 +161,7 @@ class CutTask(Task):
     train_objects = TRAIN_OBJECTS
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 900
-    privileged_dim = 20
+    privileged_layout = PRIVILEGED
     perturbation_body = "cut/board"
 
     # -- scene -----------------------------------------------------------------------------------
@@ -168,7 +170,8 @@ class CutTask(Task):
         knife = KNIVES[self.config.tool]
         self.veg, self.knife = veg, knife
         r = veg.radius
-        hit = PAD_BIT | LINK_BIT | CUT_BIT  # what the board and the vegetable collide with
+        # What the board and the vegetable collide with.
+        hit = Collision.PAD | Collision.LINK | Collision.TASK
 
         board = spec.worldbody.add_body(name="cut/board", mocap=True, pos=[0, 0, 2 * BOARD_HALF[2]])
         board.add_geom(
@@ -178,7 +181,7 @@ class CutTask(Task):
             pos=[0, 0, -BOARD_HALF[2]],
             rgba=[0.72, 0.55, 0.36, 1],
             friction=[0.6, 0.005, 0.0001],
-            contype=CUT_BIT,
+            contype=Collision.TASK,
             conaffinity=hit,
         )
         # What you see: the vegetable, the marked slice line and the kerf the blade has opened.
@@ -225,7 +228,7 @@ class CutTask(Task):
                 quat=_ALONG_Y,
                 rgba=[0, 0, 0, 0],
                 group=3,
-                contype=CUT_BIT,
+                contype=Collision.TASK,
                 conaffinity=hit,
                 priority=2,
                 friction=[0.3, 0.005, 0.0001],
@@ -253,8 +256,8 @@ class CutTask(Task):
             rgba=[0, 0, 0, 0],
             group=3,
             mass=FRONT_MASS,
-            contype=FRONT_BIT,
-            conaffinity=PAD_BIT | LINK_BIT | FRONT_BIT,
+            contype=Collision.TASK_EXTRA,
+            conaffinity=Collision.PAD | Collision.LINK | Collision.TASK_EXTRA,
             priority=2,
             solref=[0.005, 1.0],
             friction=[0.15, 0.005, 0.0001],
@@ -271,8 +274,8 @@ class CutTask(Task):
             mass=knife.handle_mass,
             rgba=[0.35, 0.2, 0.1, 1],
             friction=[1.0, 0.01, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | CUT_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.TASK,
         )
         # Blade: a flat plate ending in a rounded edge (a capsule along the blade, as thick as the
         # blade). Only the edge touches the cut front; plate and edge both touch the board and the
@@ -288,8 +291,8 @@ class CutTask(Task):
             mass=knife.blade_mass,
             rgba=[0.78, 0.8, 0.83, 1],
             friction=[0.2, 0.005, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=CUT_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.TASK,
         )
         tool.add_geom(
             name="cut/edge_geom",
@@ -300,43 +303,17 @@ class CutTask(Task):
             mass=0,
             rgba=[0.9, 0.9, 0.92, 1],
             friction=[0.2, 0.005, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=CUT_BIT | FRONT_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.TASK | Collision.TASK_EXTRA,
         )
         tool.add_site(name="cut/edge", pos=[0, 0, knife.edge_offset], size=[0.001, 0, 0])
-        self._add_grip_pairs(spec, scene)
-
-    @staticmethod
-    def _add_grip_pairs(spec, scene) -> None:
-        """Pad-handle contacts as explicit pairs: the pads' stiffness and friction, more damping.
-
-        With the pads' default contact damping (solref -6000, -60) the two fingers squeezing a free
-        tool settle, in many arm postures and always on the handheld device, into a ~20 Hz limit
-        cycle of about 0.5 mm that shakes the knife down through the grip at several mm/s. Five
-        times the damping (-300) removes it: the knife then creeps under 0.5 mm/s at a 12 N load.
-        The knife is still held by friction only.
-        """
-        g = scene.embodiment.gripper_config
-        for pad_body, pad_geom in zip(
-            scene.gripper.pad_bodies, scene.gripper.pad_geoms, strict=True
-        ):
-            spec.add_exclude(bodyname1=pad_body, bodyname2="cut/knife")
-            spec.add_pair(
-                geomname1=pad_geom,
-                geomname2="cut/handle",
-                condim=4,
-                friction=[g.pad_friction[0], g.pad_friction[0], g.pad_friction[1], 1e-4, 1e-4],
-                solref=[g.pad_solref[0], GRIP_DAMPING_SCALE * g.pad_solref[1]],
-                solimp=list(g.pad_solimp),
-            )
+        held_tool.add_grip_pairs(spec, scene, "cut/knife", "cut/handle", GRIP)
 
     def bind(self, model, scene):
         self.board = model.body("cut/board").id
         self.mocap = int(model.body_mocapid[self.board])
         self.knife_body = model.body("cut/knife").id
-        jnt = model.joint("cut/knife_free").id
-        self.qadr = int(model.jnt_qposadr[jnt])
-        self.dadr = int(model.jnt_dofadr[jnt])
+        self.qadr, self.dadr = held_tool.free_joint(model, "cut/knife_free")
         self.edge_site = model.site("cut/edge").id
         self.front_geom = model.geom("cut/front").id
         self.front_qadr = int(model.jnt_qposadr[model.joint("cut/front_slide").id])
@@ -356,6 +333,7 @@ class CutTask(Task):
         self.tcp_site = model.site(scene.gripper.tcp_site).id
         self.material = CutMaterial(self.veg, self.knife, MaterialParams())
         self.grip = scene.embodiment.gripper_config
+        self.watch = held_tool.GripWatch(DROP)
 
     # -- episode ---------------------------------------------------------------------------------
     def initial_tcp(self, rng):
@@ -363,7 +341,7 @@ class CutTask(Task):
         # and yaw carry the randomization (an off-centre start also costs the arm's IK ~70
         # iterations at every reset instead of ~8).
         z = 2 * BOARD_HALF[2] + self.veg.diameter + KNIFE_CLEARANCE + self.knife.edge_offset
-        touch = self.knife.handle_thickness / self.grip.max_opening_m
+        touch = held_tool.gripper_width(self.knife.handle_thickness, self.grip)
         finger_n_per_width = self.grip.finger_kp * self.grip.max_opening_m / 2
         squeeze = touch - START_GRIP_N / finger_n_per_width
         return TcpStart(np.array([0.0, 0.0, z]), GRIPPER_DOWN.copy(), squeeze, touch)
@@ -373,19 +351,15 @@ class CutTask(Task):
         xy = rng.uniform(-c.placement_range_m, c.placement_range_m, 2)
         yaw = rng.uniform(-c.yaw_range_rad, c.yaw_range_rad)
         data.mocap_pos[self.mocap] = [xy[0], xy[1], 2 * BOARD_HALF[2]]
-        data.mocap_quat[self.mocap] = _yaw_quat(yaw)
-        # The knife in the hand: its frame is the TCP frame (handle between the pads).
-        a = self.qadr
-        data.qpos[a : a + 3] = data.site_xpos[self.tcp_site]
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, data.site_xmat[self.tcp_site])
-        data.qpos[a + 3 : a + 7] = quat
-        data.qvel[self.dadr : self.dadr + 6] = 0.0
+        data.mocap_quat[self.mocap] = held_tool.yaw_quat(yaw)
+        held_tool.place_in_hand(
+            data, self.qadr, self.dadr, self.tcp_site
+        )  # handle between the pads
         self.material.reset()
         self._set_front(model, data)
         mujoco.mj_forward(model, data)
         self._grasp_offset = None
-        self._lost_steps = 0
+        self.watch.reset()
         self._front_force = 0.0
         self._object_force = 0.0
         self._board_force = 0.0
@@ -445,22 +419,21 @@ class CutTask(Task):
             self._set_front(model, data)
         self._front_force, self._object_force, self._board_force = front, obj, board
 
-    def _knife_state(self, data, scene) -> tuple[bool, float]:
-        held = any(p.in_contact and p.contact_body == self.knife_body for p in scene.sensor.pads)
+    def _knife_slip(self, data) -> float:
+        """Distance (m) the knife moved in the TCP frame since the first call (settled grasp)."""
         tcp_mat = data.site_xmat[self.tcp_site].reshape(3, 3)
         offset = tcp_mat.T @ (data.xpos[self.knife_body] - data.site_xpos[self.tcp_site])
         if self._grasp_offset is None:
             self._grasp_offset = offset.copy()
-        return held, float(np.linalg.norm(offset - self._grasp_offset))
+        return float(np.linalg.norm(offset - self._grasp_offset))
 
     def interaction_contact(self, model, data, scene):
         """Knife on the vegetable or the board: the pads hold the knife throughout."""
         return (self._front_force + self._object_force + self._board_force) > 0.05
 
     def evaluate(self, model, data, scene):
-        held, slip = self._knife_state(data, scene)
-        lost = not held or slip > MAX_SLIP_M
-        self._lost_steps = self._lost_steps + 1 if lost else 0
+        slip = self._knife_slip(data)
+        dropped = self.watch.update(scene.sensor.pads, self.knife_body, slip_m=slip)
         self._slip = slip
         m = self.material
         fail = ""
@@ -468,8 +441,8 @@ class CutTask(Task):
             fail = "crushed"
         elif m.stuck:
             fail = "stuck"
-        elif self._lost_steps >= DROP_STEPS:
-            fail = "dropped"
+        elif dropped:
+            fail = dropped
         fraction = m.fraction
         success = (
             not fail
@@ -508,15 +481,17 @@ class CutTask(Task):
         r = self.veg.radius
         cut_top = board_pos + board_mat @ np.array([0.0, 0.0, 2 * r])
         front_z = board_pos[2] + (2 * r - self.material.depth)
-        return np.concatenate(
-            [
-                data.site_xpos[self.edge_site],
-                edge_mat[:, 0],
-                edge_mat[:, 1],
-                cut_top,
-                board_mat[:, 1],
-                [front_z, board_pos[2], self.material.fraction, r, self.knife.blade_length / 2],
-            ]
+        return PRIVILEGED.pack(
+            edge_pos=data.site_xpos[self.edge_site],
+            edge_dir=edge_mat[:, 0],
+            blade_normal=edge_mat[:, 1],
+            cut_top=cut_top,
+            cut_normal=board_mat[:, 1],
+            front_z=front_z,
+            board_z=board_pos[2],
+            cut_fraction=self.material.fraction,
+            radius=r,
+            blade_half_length=self.knife.blade_length / 2,
         )
 
     def expert(self):

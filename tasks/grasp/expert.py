@@ -18,11 +18,14 @@ way a real sensor is calibrated against a load cell.
 from __future__ import annotations
 
 import numpy as np
+from vtbench.tasks.grasp.task import PRIVILEGED
 
 from vtbench.agents.scripted import ScriptedExpert, normal_load
 from vtbench.sensors.elastomer import ElastomerModel
 from vtbench.sensors.specs import get_sensor
 from vtbench.sensors.tactile import gel_params
+from vtbench.sim.gripper import GripperConfig
+from vtbench.sim.held_tool import gripper_width
 
 _CALIBRATION: dict[str, float] = {}  # sensor name -> normal_load (mm) per newton
 
@@ -79,11 +82,11 @@ class GraspExpert(ScriptedExpert):
         return self.toward(pos, pos + gain * (np.asarray(goal) - pos), max_step)
 
     def _yaw_error(self, obs) -> float:
-        p = obs["privileged"]
-        axes = p[7:10]
+        p = PRIVILEGED.read(obs["privileged"])
+        axes = p["semi_axes"]
         if abs(axes[0] - axes[1]) < 1e-6:
             return 0.0
-        w, x, y, z = (float(v) for v in p[3:7])
+        w, x, y, z = (float(v) for v in p["fruit_quat"])
         long_axis = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z)])
         hand_x = obs["proprio"][3:5]
         fruit_yaw = np.arctan2(long_axis[1], long_axis[0])
@@ -91,7 +94,7 @@ class GraspExpert(ScriptedExpert):
         return _wrap_half_turn(fruit_yaw - hand_yaw)
 
     def _target_force(self, p) -> float:
-        mass, mu, crush = float(p[10]), float(p[11]), float(p[12])
+        mass, mu, crush = float(p["mass"]), float(p["friction"]), float(p["crush_force"])
         slip = mass * 9.81 / (2.0 * mu)
         target = max(self.fraction * crush, self.slip_margin * slip) * self.boost
         return min(target, self.max_fraction * crush)
@@ -99,11 +102,11 @@ class GraspExpert(ScriptedExpert):
     # -- policy ----------------------------------------------------------------------------------
     def act(self, obs):
         pos = obs["proprio"][:3].astype(float)
-        p = obs["privileged"].astype(float)
-        fruit = p[:3]
-        axes = p[7:10]
+        p = PRIVILEGED.read(obs["privileged"].astype(float))
+        fruit = p["fruit_pos"]
+        axes = p["semi_axes"]
         across = float(axes[1])  # half-width across the closing axis once aligned
-        expected_w = 2.0 * across / 0.085
+        expected_w = gripper_width(2.0 * across, GripperConfig())
         grasp_z = max(float(fruit[2]), self.half_len + self.clearance_m)
         loads = np.array([normal_load(obs["tactile_left"]), normal_load(obs["tactile_right"])])
         forces = loads / self.cal

@@ -8,9 +8,14 @@ import mujoco
 import numpy as np
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
+from vtbench.sim.held_tool import Collision, yaw_quat
+
+PRIVILEGED = PrivilegedLayout.parse(
+    "fruit_pos(3) fruit_quat(4) semi_axes(3) mass friction crush_force"
+)
 
 
 @dataclass(frozen=True)
@@ -178,8 +183,9 @@ class GraspTask(Task):
     **Perturbations.** The family has only the O protocol (no G or P setting in the paper). The
     perturbation body is the fruit (``grasp/fruit``) for custom robustness checks.
 
-    **Privileged vector** (13): fruit position (3), quaternion (4), semi-axes (3, fruit frame: x
-    long axis, z vertical), mass (kg), friction coefficient, crush force (N).
+    **Privileged vector** (13, ``PRIVILEGED``): ``fruit_pos`` (3), ``fruit_quat`` (4),
+    ``semi_axes`` (3, fruit frame: x long axis, z vertical), ``mass`` (kg), ``friction``
+    coefficient, ``crush_force`` (N).
 
     Objects (stiffness in N/mm; slip limit m g / (2 mu) in N):
 
@@ -200,7 +206,7 @@ class GraspTask(Task):
     train_objects = TRAIN_FRUITS
     eval_objects = EVAL_FRUITS
     max_episode_steps = 420
-    privileged_dim = 13
+    privileged_layout = PRIVILEGED
     perturbation_body = "grasp/fruit"
 
     # -- scene -----------------------------------------------------------------------------------
@@ -223,8 +229,8 @@ class GraspTask(Task):
             priority=2,  # the fruit's contact parameters win over the pad's (priority 1)
             solref=contact_solref(fruit),
             solimp=[IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | PAD_BIT | LINK_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
         )
         # The crushed look: a flattened, darker twin, invisible until the fruit is crushed.
         body.add_geom(
@@ -289,7 +295,7 @@ class GraspTask(Task):
         yaw = rng.uniform(-self.config.yaw_range_rad, self.config.yaw_range_rad)
         a = self.qadr
         data.qpos[a : a + 3] = [xy[0], xy[1], self.fruit.semi_axes[2] + 2e-4]
-        data.qpos[a + 3 : a + 7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        data.qpos[a + 3 : a + 7] = yaw_quat(yaw)
         mujoco.mj_forward(model, data)
         self._rest_z = None
         self._force_hist = np.zeros(CRUSH_FILTER_STEPS)
@@ -400,13 +406,13 @@ class GraspTask(Task):
 
     def privileged(self, model, data):
         f = self.fruit
-        return np.concatenate(
-            [
-                data.xpos[self.body],
-                data.xquat[self.body],
-                f.semi_axes,
-                [f.mass_kg, f.friction, f.crush_force_n],
-            ]
+        return PRIVILEGED.pack(
+            fruit_pos=data.xpos[self.body],
+            fruit_quat=data.xquat[self.body],
+            semi_axes=f.semi_axes,
+            mass=f.mass_kg,
+            friction=f.friction,
+            crush_force=f.crush_force_n,
         )
 
     def expert(self):

@@ -20,9 +20,15 @@ part and strokes again.
 from __future__ import annotations
 
 import numpy as np
-from vtbench.tasks.peel.task import BLADE_RADIUS, PEELER_MASS_KG, RIDGE_SAMPLES, SQUEEZE_WIDTH
+from vtbench.tasks.peel.task import (
+    BLADE_RADIUS,
+    PEELER_MASS_KG,
+    PRIVILEGED,
+    RIDGE_SAMPLES,
+    SQUEEZE_WIDTH,
+)
 
-from vtbench.agents.scripted import ScriptedExpert, shear_mean
+from vtbench.agents.scripted import ScriptedExpert, axial_shear
 
 GRAVITY = 9.81
 # Hand travel per control step (0.12 m/s; 1.5x that upward): faster vertical motion of the xArm
@@ -54,18 +60,10 @@ class PeelExpert(ScriptedExpert):
         self.target_frac = float(self.rng.uniform(0.45, 0.55))
 
     # -- observation helpers ---------------------------------------------------------------------
-    @staticmethod
-    def _shear(obs) -> float:
-        return float(shear_mean(obs["tactile_left"])[0] + shear_mean(obs["tactile_right"])[0])
-
     def _force(self, obs) -> float:
         if self.s_free is None or abs(self.s_free) < 1e-6:
             return 0.0
-        return PEELER_MASS_KG * GRAVITY * (self.s_free - self._shear(obs)) / self.s_free
-
-    @staticmethod
-    def _ridge(priv) -> np.ndarray:
-        return priv[7 : 7 + 3 * RIDGE_SAMPLES].reshape(RIDGE_SAMPLES, 3)
+        return PEELER_MASS_KG * GRAVITY * (self.s_free - axial_shear(obs)) / self.s_free
 
     @staticmethod
     def _ridge_at(ridge, t: float) -> np.ndarray:
@@ -87,13 +85,13 @@ class PeelExpert(ScriptedExpert):
         return self.action(delta, SQUEEZE_WIDTH, noise=noise)
 
     def act(self, obs):
-        priv = obs["privileged"].astype(float)
+        priv = PRIVILEGED.read(obs["privileged"].astype(float))
         tcp = obs["proprio"][:3].astype(float)
         if self.cmd is None:
             self.cmd = tcp.copy()
-        ridge = self._ridge(priv)
-        lo, hi = float(priv[5]), float(priv[6])
-        blade = priv[35:38]
+        ridge = priv["ridge"]
+        lo, hi = (float(f) for f in priv["band"])
+        blade = priv["blade"]
         offset = tcp - blade  # TCP relative to the blade centre
         length = float(np.linalg.norm(ridge[-1] - ridge[0]))
         force = self._force(obs)
@@ -107,7 +105,7 @@ class PeelExpert(ScriptedExpert):
         if self.phase == "start":
             if self.phase_steps == 0:
                 self.shear_hist = []
-            self.shear_hist.append(self._shear(obs))
+            self.shear_hist.append(axial_shear(obs))
             if len(self.shear_hist) >= 14:
                 self.s_free = float(np.mean(self.shear_hist[-6:]))
                 self.s = -LEAD_IN_M / length
@@ -167,7 +165,7 @@ class PeelExpert(ScriptedExpert):
         # lift, then go back to the first unpeeled part if anything was skipped
         goal = point + np.array([0.0, 0.0, CLEAR_M])
         if np.linalg.norm(goal + offset - self.cmd) < 0.001:
-            frontier = float(priv[42])
+            frontier = float(priv["frontier"])
             if frontier < 1.0 and self.passes < 3:
                 self.passes += 1
                 self.s = frontier - LEAD_IN_M / length

@@ -16,10 +16,13 @@ from vtbench.tasks.peel.vegetables import (
 )
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
+from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
-from vtbench.sim.gripper import OBJECT_BIT
+from vtbench.sim.gripper import GripperConfig
+from vtbench.sim.held_tool import Collision
 
 # Cutting board: its top is the vegetable frame's origin (plus the height offset).
 BOARD_TOP_M = 0.015
@@ -47,7 +50,7 @@ HEAD_STIFFNESS = 450.0
 HEAD_PRELOAD_N = 0.6
 HEAD_TRAVEL_M = 0.020
 HEAD_DAMPING = 3.0
-HANDLE_WIDTH = 2 * HANDLE_HALF[1] / 0.085  # normalised gripper width touching the handle
+HANDLE_WIDTH = held_tool.gripper_width(2 * HANDLE_HALF[1], GripperConfig())  # touching the handle
 SQUEEZE_WIDTH = 0.06  # commanded width: about 3.7 N of grip per pad on the 18 mm handle
 
 # Skin model constants.
@@ -56,8 +59,12 @@ SKIN_COLS = 5  # cells across it
 # Blade travel per control step (6 mm/s) that counts as moving along the strip.
 MIN_TRAVEL_M = 1.0e-4
 GOUGE_TRAVEL_M = 0.005  # length of strip covered with the force above the band: a gouge
-DROP_STEPS = 15  # control steps (0.25 s) with neither pad on the handle: the tool was dropped
+DROP = held_tool.DropRule(steps=15)  # 0.25 s with neither pad on the handle: dropped
 RIDGE_SAMPLES = 9  # ridge points of the strip in the privileged vector
+PRIVILEGED = PrivilegedLayout.parse(
+    f"vegetable_pos(3) yaw_cos_sin(2) band(2) ridge({RIDGE_SAMPLES},3) strip_width blade(3) "
+    "blade_axis(3) peeled frontier"
+)
 
 START_TCP = np.array([0.0, 0.0, 0.22])
 
@@ -115,7 +122,8 @@ class PeelTask(Task):
     failure. ``progress`` is the peeled fraction.
 
     **Failure.** ``gouged``: a 5 mm stretch of strip covered with the blade force above the band;
-    ``dropped``: neither pad has touched the peeler for 15 control steps (0.25 s);
+    ``dropped``: neither pad has touched the peeler for 15 control steps (0.25 s;
+    ``vtbench.sim.held_tool.DropRule``);
     ``sensor_damage`` (env rule): normalised gel deformation over the sensor's limit (e.g. the
     handle twisted or slipped in the grip so that its edge loads the gel).
 
@@ -146,10 +154,11 @@ class PeelTask(Task):
     generators are chords of the ridge (vegetables.py), so the ridge is continuous for the blade;
     the cameras see the same chain as one mesh (one draw call instead of 24).
 
-    **Observation.** ``privileged`` (43): vegetable position (3), yaw cos/sin (2), band (2), 9
-    ridge points along the strip in the world frame (27), strip width (1), blade centre (3) and
-    blade axis (3) in the world frame, peeled fraction (1), start of the first unpeeled part of
-    the strip as a fraction of its length (1). ``info`` adds ``blade_force``, ``blade_contact``,
+    **Observation.** ``privileged`` (43, ``PRIVILEGED``): ``vegetable_pos`` (3), ``yaw_cos_sin``
+    (2), ``band`` (2), ``ridge`` 9 points along the strip in the world frame (27),
+    ``strip_width`` (1), ``blade`` centre (3) and ``blade_axis`` (3) in the world frame,
+    ``peeled`` fraction (1), ``frontier``: start of the first unpeeled part of the strip as a
+    fraction of its length (1). ``info`` adds ``blade_force``, ``blade_contact``,
     ``max_blade_force``, ``gouge_travel`` and ``height_offset``. Reward terms: ``progress``,
     ``in_band`` (0.1 while the blade touches inside the band), ``over_force``
     (-0.1 * (F / F_hi - 1) above the band), ``success`` (5).
@@ -161,7 +170,7 @@ class PeelTask(Task):
     train_objects = TRAIN_OBJECTS
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 900
-    privileged_dim = 43
+    privileged_layout = PRIVILEGED
     perturbation_body = "peel/vegetable"
 
     # -- scene -----------------------------------------------------------------------------------
@@ -176,8 +185,8 @@ class PeelTask(Task):
             pos=[0, 0, -BOARD_HALF[2]],
             rgba=[0.72, 0.55, 0.36, 1],
             friction=[0.6, 0.005, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | 2 | 4,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
         )
         for k, (a, b, r) in enumerate(capsule_chain(veg, CAPSULES)):
             body.add_geom(
@@ -190,8 +199,8 @@ class PeelTask(Task):
                 solref=list(VEG_SOLREF),
                 solimp=list(VEG_SOLIMP),
                 priority=2,
-                contype=OBJECT_BIT,
-                conaffinity=OBJECT_BIT | 2 | 4,
+                contype=Collision.OBJECT,
+                conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
                 mass=veg.mass_kg / CAPSULES,
                 group=3,  # collision only: the cameras see the visual mesh below
             )
@@ -201,7 +210,10 @@ class PeelTask(Task):
 
         tool = spec.worldbody.add_body(name="peel/peeler", pos=[0, 0, 0.3])
         tool.add_freejoint(name="peel/peeler_free")
-        common = {"contype": OBJECT_BIT, "conaffinity": OBJECT_BIT | 2 | 4}
+        common = {
+            "contype": Collision.OBJECT,
+            "conaffinity": Collision.OBJECT | Collision.PAD | Collision.LINK,
+        }
         tool.add_geom(
             name="peel/handle",
             type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -251,9 +263,7 @@ class PeelTask(Task):
         self.head_body = model.body("peel/head").id
         self.head_qadr = int(model.jnt_qposadr[model.joint("peel/head_slide").id])
         self.head_dadr = int(model.jnt_dofadr[model.joint("peel/head_slide").id])
-        jnt = model.joint("peel/peeler_free").id
-        self.tool_qadr = int(model.jnt_qposadr[jnt])
-        self.tool_dadr = int(model.jnt_dofadr[jnt])
+        self.tool_qadr, self.tool_dadr = held_tool.free_joint(model, "peel/peeler_free")
         self.blade_geom = model.geom("peel/blade").id
         first = model.geom("peel/veg_0").id
         self.veg_geoms = (first, first + CAPSULES)
@@ -266,6 +276,7 @@ class PeelTask(Task):
         self._ridge_local = self.veg.ridge(np.linspace(s0, s1, RIDGE_SAMPLES))
         self._blade_local = np.array([0.0, 0.0, BLADE_CENTRE_Z])
         self.tcp_site = model.site(scene.gripper.tcp_site).id
+        self.watch = held_tool.GripWatch(DROP)
 
     # -- episode ---------------------------------------------------------------------------------
     def initial_tcp(self, rng):
@@ -282,21 +293,14 @@ class PeelTask(Task):
             offset = float(rng.uniform(*TRAIN_HEIGHT_RANGE))
         self.height_offset = offset
         data.mocap_pos[self.mocap] = [xy[0], xy[1], BOARD_TOP_M + offset]
-        data.mocap_quat[self.mocap] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
-        # The peeler sits between the pads, its frame on the TCP frame.
-        tcp = data.site_xpos[self.tcp_site]
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, data.site_xmat[self.tcp_site])
-        a = self.tool_qadr
-        data.qpos[a : a + 3] = tcp
-        data.qpos[a + 3 : a + 7] = quat
-        data.qvel[self.tool_dadr : self.tool_dadr + 6] = 0.0
+        data.mocap_quat[self.mocap] = held_tool.yaw_quat(yaw)
+        held_tool.place_in_hand(data, self.tool_qadr, self.tool_dadr, self.tcp_site)
         data.qpos[self.head_qadr] = 0.0
         data.qvel[self.head_dadr] = 0.0
         mujoco.mj_forward(model, data)
         self.skin.reset(model)
         self._fail = ""
-        self._off_steps = 0
+        self.watch.reset()
         self.blade_force = 0.0
         self.blade_contact = False
         self.max_blade_force = 0.0
@@ -326,10 +330,8 @@ class PeelTask(Task):
         else:
             self._prev_s = None
             self.skin.release()
-        held = any(p.in_contact and p.contact_body == self.tool_body for p in scene.sensor.pads)
-        self._off_steps = 0 if held else self._off_steps + 1
-        if self._off_steps >= DROP_STEPS:
-            self._fail = self._fail or "dropped"
+        dropped = self.watch.update(scene.sensor.pads, self.tool_body)
+        self._fail = self._fail or dropped
 
     def _blade_contact(self, contacts) -> tuple[float, np.ndarray]:
         """Summed normal force (N) of the blade's contacts with the vegetable, force-weighted point.
@@ -392,17 +394,16 @@ class PeelTask(Task):
         ridge = self._ridge_local @ rot.T + pos
         tool_rot = data.xmat[self.head_body].reshape(3, 3)
         blade = data.xpos[self.head_body] + tool_rot @ self._blade_local
-        return np.concatenate(
-            [
-                pos,
-                [rot[0, 0], rot[1, 0]],
-                self.veg.band_n,
-                ridge.ravel(),
-                [self.skin.width],
-                blade,
-                tool_rot[:, 0],
-                [self.skin.fraction, self.skin.frontier],
-            ]
+        return PRIVILEGED.pack(
+            vegetable_pos=pos,
+            yaw_cos_sin=[rot[0, 0], rot[1, 0]],
+            band=self.veg.band_n,
+            ridge=ridge,
+            strip_width=self.skin.width,
+            blade=blade,
+            blade_axis=tool_rot[:, 0],
+            peeled=self.skin.fraction,
+            frontier=self.skin.frontier,
         )
 
     def expert(self):

@@ -10,9 +10,10 @@ import numpy as np
 
 from vtbench.agents.scripted import ScriptedExpert, normal_load
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
-from vtbench.sim.gripper import OBJECT_BIT
+from vtbench.sim.held_tool import Collision, yaw_quat
 
 INDENTERS = {
     # name: (geom type, MuJoCo size, mass kg, half height m)
@@ -23,6 +24,7 @@ INDENTERS = {
 
 LIFT_HEIGHT_M = 0.03
 HOLD_STEPS = 30
+PRIVILEGED = PrivilegedLayout.parse("indenter_pos(3) indenter_quat(4) half_height")
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,9 @@ class ProbeTask(Task):
 
     **Perturbations.** The perturbation body is the indenter (``probe/indenter``).
 
+    **Privileged vector** (8, ``PRIVILEGED``): ``indenter_pos`` (3), ``indenter_quat`` (4),
+    ``half_height`` (m).
+
     | indenter | shape | size (m) | mass (kg) |
     | --- | --- | --- | --- |
     | box | box | half-extents 0.02 | 0.10 |
@@ -71,7 +76,7 @@ class ProbeTask(Task):
     train_objects = tuple(INDENTERS)
     eval_objects = tuple(INDENTERS)
     max_episode_steps = 300
-    privileged_dim = 8
+    privileged_layout = PRIVILEGED
     perturbation_body = "probe/indenter"
 
     def build(self, spec, scene):
@@ -85,8 +90,8 @@ class ProbeTask(Task):
             mass=mass,
             rgba=[0.8, 0.35, 0.2, 1],
             friction=[1.0, 0.01, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT | 2 | 4,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
         )
 
     def bind(self, model, scene):
@@ -105,7 +110,7 @@ class ProbeTask(Task):
         yaw = rng.uniform(-0.3, 0.3)
         a = self.qadr
         data.qpos[a : a + 3] = [xy[0], xy[1], self.half_height + 1e-4]
-        data.qpos[a + 3 : a + 7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        data.qpos[a + 3 : a + 7] = yaw_quat(yaw)
         mujoco.mj_forward(model, data)
         self._was_lifted = False
         self._held_steps = 0
@@ -131,7 +136,11 @@ class ProbeTask(Task):
         )
 
     def privileged(self, model, data):
-        return np.concatenate([data.xpos[self.body], data.xquat[self.body], [self.half_height]])
+        return PRIVILEGED.pack(
+            indenter_pos=data.xpos[self.body],
+            indenter_quat=data.xquat[self.body],
+            half_height=self.half_height,
+        )
 
     def expert(self):
         return ProbeExpert()
@@ -153,8 +162,9 @@ class ProbeExpert(ScriptedExpert):
 
     def act(self, obs):
         pos = obs["proprio"][:3]
-        obj = obs["privileged"][:3]
-        half = float(obs["privileged"][7])
+        p = PRIVILEGED.read(obs["privileged"])
+        obj = p["indenter_pos"]
+        half = float(p["half_height"])
         loads = normal_load(obs["tactile_left"]), normal_load(obs["tactile_right"])
         grasp_z = obj[2] + 0.3 * half
         if self.phase == "start":

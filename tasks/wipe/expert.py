@@ -23,23 +23,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 from vtbench.tasks.wipe.objects import KIND_PLATE, KIND_VASE
-from vtbench.tasks.wipe.task import (
-    FACE_OFFSET_M,
-    P_BAND,
-    P_DZ,
-    P_FORCE_BAND,
-    P_INK,
-    P_KIND,
-    P_POS,
-    P_RADII,
-    P_SUCCESS,
-    P_YAW,
-    P_Z0,
-    tcp_frame,
-)
+from vtbench.tasks.wipe.task import FACE_OFFSET_M, PRIVILEGED, tcp_frame
 
-from vtbench.agents.scripted import ScriptedExpert, shear_mean
+from vtbench.agents.scripted import AccelLimited, ScriptedExpert, axial_shear
 from vtbench.sensors.specs import get_sensor
+from vtbench.sim.held_tool import yaw_mat
 
 
 def _shear_compliance(spec) -> float:
@@ -116,15 +104,15 @@ class WipeExpert(ScriptedExpert):
         self.force_frac = self.rng.uniform(0.9, 1.1)
         self.resume_phase = "wipe"
         self.force_est = 0.0
-        self.vel = np.zeros(3)
-        self.rot_vel = np.zeros(3)
+        self.motion = AccelLimited(self.accel)
+        self.turn = AccelLimited(self.rot_accel)
 
     # -- geometry from the privileged vector -----------------------------------------------------
     def _surface(self, priv, u: float, v: float):
-        kind = int(np.argmax(priv[P_KIND]))
-        radii = priv[P_RADII]
+        kind = int(np.argmax(priv["kind"]))
+        radii = priv["profile_radii"]
         if kind == KIND_VASE:
-            zs = priv[P_Z0] + priv[P_DZ] * np.arange(len(radii))
+            zs = priv["profile_z0"] + priv["profile_dz"] * np.arange(len(radii))
             r = float(np.interp(v, zs, radii))
             h = 0.004
             dr = float(np.interp(v + h, zs, radii) - np.interp(v - h, zs, radii)) / (2 * h)
@@ -140,24 +128,22 @@ class WipeExpert(ScriptedExpert):
             p = np.array([-radii[0], u, v])
             n = np.array([-1.0, 0.0, 0.0])
             t = np.array([0.0, 0.0, 1.0])
-        yaw = float(priv[P_YAW])
-        c, s = np.cos(yaw), np.sin(yaw)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        base = priv[P_POS]
+        rot = yaw_mat(float(priv["object_yaw"]))
+        base = priv["object_pos"]
         n = rot @ n
         t = rot @ t
         return base + rot @ p, n / np.linalg.norm(n), t / np.linalg.norm(t), kind
 
     def _u_scale(self, priv, v: float) -> float:
         """Metres of surface per unit of u at height v (the radius on a vase, 1 on flat objects)."""
-        if int(np.argmax(priv[P_KIND])) != KIND_VASE:
+        if int(np.argmax(priv["kind"])) != KIND_VASE:
             return 1.0
-        radii = priv[P_RADII]
-        zs = priv[P_Z0] + priv[P_DZ] * np.arange(len(radii))
+        radii = priv["profile_radii"]
+        zs = priv["profile_z0"] + priv["profile_dz"] * np.arange(len(radii))
         return max(0.01, float(np.interp(v, zs, radii)))
 
     def _plan(self, priv, which=(0, 1), reverse=False):
-        u_lo, u_hi, v_lo, v_hi = (float(x) for x in priv[P_BAND])
+        u_lo, u_hi, v_lo, v_hi = (float(x) for x in priv["band"])
         fr = np.array([0.22, 0.78])
         rows = []
         for k in which:
@@ -177,19 +163,18 @@ class WipeExpert(ScriptedExpert):
 
     # -- sensing ---------------------------------------------------------------------------------
     def _raw_force(self, obs) -> float:
-        sx = shear_mean(obs["tactile_left"])[0] + shear_mean(obs["tactile_right"])[0]
-        return -self.gain * float(sx)
+        return -self.gain * axial_shear(obs)
 
     # -- control ---------------------------------------------------------------------------------
     def act(self, obs):
-        priv = obs["privileged"].astype(float)
+        priv = PRIVILEGED.read(obs["privileged"].astype(float))
         pos = obs["proprio"][:3].astype(float)
         cols = obs["proprio"][3:9].astype(float)
         if self.cmd_pos is None:
             x, y = cols[:3], cols[3:6]
             self.cmd_pos = pos.copy()
             self.cmd_mat = np.column_stack([x, y, np.cross(x, y)])
-        lo, hi = (float(f) for f in priv[P_FORCE_BAND])
+        lo, hi = (float(f) for f in priv["force_band"])
         target = float(np.clip(np.sqrt(lo * hi) * self.force_frac, lo + 0.8, hi - 2.0))
         if self.target_force is not None:
             target = float(self.target_force)
@@ -201,7 +186,7 @@ class WipeExpert(ScriptedExpert):
             target *= self.turn_load + (1 - self.turn_load) * self.phase_steps / self.ramp_steps
         raw = self._raw_force(obs)
         self.force_est = raw - self.baseline
-        base = priv[P_POS].copy()
+        base = priv["object_pos"].copy()
         moved = self.prev_base is not None and np.linalg.norm(base - self.prev_base) > 3e-4
         self.still_steps = 0 if moved else self.still_steps + 1
         self.prev_base = base
@@ -248,12 +233,12 @@ class WipeExpert(ScriptedExpert):
         goal = tcp_des + self.bias
         offset = goal - self.cmd_pos
         if self.phase == "approach":
-            delta = self._smooth(offset, max_step)
+            delta = self.motion.toward(offset, max_step)
         else:
             # In contact the depth along the normal is the force loop's output: applied directly
             # (each update is already rate-limited), the tangential motion is smoothed.
             along = float(np.dot(offset, n))
-            delta = self._smooth(offset - along * n, max_step)
+            delta = self.motion.toward(offset - along * n, max_step)
             delta = delta + np.clip(along, -self.normal_step, self.normal_step) * n
         if np.linalg.norm(goal - self.cmd_pos) < 0.002:
             # Slow tracking: integrate the steady offset of the arm (payload sag) out of the
@@ -262,43 +247,13 @@ class WipeExpert(ScriptedExpert):
             if self.phase != "approach":
                 e = e - np.dot(e, n) * n
             self.bias = np.clip(self.bias + 0.05 * e, -0.01, 0.01)
-        rot = self._smooth_rot(_rotvec(mat_des @ self.cmd_mat.T))
+        rot = self.turn.toward(_rotvec(mat_des @ self.cmd_mat.T), self.rot_step)
         action = self.action(delta, self.grip_width, delta_rot=rot, noise=self.phase != "press")
         s = self.spec.action_scale
         self.cmd_pos = self.cmd_pos + action[:3].astype(float) * s["max_translation_m"]
         applied = action[3:6].astype(float) * s["max_rotation_rad"]
         self.cmd_mat = _rotation(applied) @ self.cmd_mat
         return action
-
-    def _smooth(self, offset: np.ndarray, max_step: float) -> np.ndarray:
-        """Velocity-limited, acceleration-limited step toward ``offset`` (m per control step)."""
-        dist = float(np.linalg.norm(offset))
-        if dist < 1e-9:
-            want = np.zeros(3)
-        else:
-            speed = min(max_step, np.sqrt(2.0 * self.accel * dist), dist)
-            want = offset / dist * speed
-        change = want - self.vel
-        c = float(np.linalg.norm(change))
-        if c > self.accel:
-            change *= self.accel / c
-        self.vel = self.vel + change
-        return self.vel
-
-    def _smooth_rot(self, err: np.ndarray) -> np.ndarray:
-        """Rate- and acceleration-limited rotation step (rad) toward the orientation error."""
-        ang = float(np.linalg.norm(err))
-        if ang < 1e-9:
-            want = np.zeros(3)
-        else:
-            rate = min(self.rot_step, np.sqrt(2.0 * self.rot_accel * ang), ang)
-            want = err / ang * rate
-        change = want - self.rot_vel
-        c = float(np.linalg.norm(change))
-        if c > self.rot_accel:
-            change *= self.rot_accel / c
-        self.rot_vel = self.rot_vel + change
-        return self.rot_vel
 
     def _step_length(self, priv, du: float, dv: float) -> float:
         """Scale in (0, 1] keeping the normal's turn per step under 80 % of the rotation limit."""
@@ -334,7 +289,7 @@ class WipeExpert(ScriptedExpert):
     def _touch_up(self, priv):
         """After a full sweep: sweep again the rows whose third of the band still holds ink."""
         self.passes += 1
-        halves = np.asarray(priv[P_INK])[:2]
-        need = 1.0 - float(priv[P_SUCCESS])
+        halves = np.asarray(priv["ink"])[:2]
+        need = 1.0 - float(priv["success_fraction"])
         todo = [k for k in range(2) if halves[k] > 0.5 * need] or [int(np.argmax(halves))]
         self._plan(priv, which=tuple(todo), reverse=self.passes % 2 == 1)

@@ -134,7 +134,7 @@ def measure(
 def grip_damping_study(dampings: list[float], episodes: int) -> str:
     """The grasp's frictional damping against its cost: tool creep versus constraint-solver time.
 
-    The handle-pad contact pairs carry ``GRIP_SOLREF_FRICTION`` (damping 1000 1/s) so that the held
+    The handle-pad contact pairs carry ``GRIP.solref_friction`` (damping 1000 1/s) so that the held
     tool does not creep through the grip; it is also what makes MuJoCo's solver take many
     line-search evaluations per substep. For each damping (0 = the pairs' own solref), runs the
     expert on the representative object (O setting) and reports success, the largest slip of the
@@ -151,7 +151,7 @@ def grip_damping_study(dampings: list[float], episodes: int) -> str:
         env = gym.make("VT-Wipe-v0", object=REPRESENTATIVE, obs_mode="tactile", privileged=True)
         model, data = env.unwrapped.model, env.unwrapped.data
         for i in range(model.npair):
-            if model.pair(i).name.startswith("wipe/grip_"):
+            if model.pair(i).name.startswith("wipe/tool/grip_"):
                 model.pair_solreffriction[i] = [-1.0, -damping] if damping > 0 else [0.0, 0.0]
         expert = env.unwrapped.task.expert()
         wins, slip, solver_s, substeps = 0, 0.0, 0.0, 0

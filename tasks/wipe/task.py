@@ -20,13 +20,12 @@ from vtbench.tasks.wipe.objects import (
 )
 
 from vtbench.core.errors import check_range, unknown_name
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
 from vtbench.core.task import TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
+from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
-from vtbench.sim.gripper import LINK_BIT, OBJECT_BIT, PAD_BIT
-
-ARM_BIT = 8  # vtbench.sim.xarm7.ARM_BIT
-SURFACE_BIT = 16  # the wiped object collides with the tool, pads, fingers and arm, not the table
+from vtbench.sim.held_tool import Collision
 
 # Tool: a whiteboard-eraser-like block. Its handle is squeezed between the pads, its sponge head
 # sticks out past the finger tips. Tool frame = TCP frame at the grasp (x across the pads' columns,
@@ -45,19 +44,16 @@ SPONGE_DAMPING = 10.0  # N s/m, near critical for the 30 g head
 SPONGE_TRAVEL_M = 0.010  # compression range of the sponge joint
 SPONGE_TILT_RAD = 0.25  # tilt range of the sponge face
 SPONGE_TILT_DAMPING = 0.002  # N m s/rad (overdamped: the tilt mode stays off the 60 Hz rate)
-GRIP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-GRIP_CONDIM = 3  # the handle covers the pad: its corner contacts' friction carries the torsion
-GRIP_SOLREF_FRICTION = (-1.0, -1000.0)  # friction damping 1000 1/s (the pads' own: 60)
+# Pad-handle contacts: the handle covers the pad (condim 3), friction damping 1000 1/s.
+GRIP = held_tool.GripContact(condim=3, solref_friction=(-1.0, -1000.0))
 GRIP_SQUEEZE_M = 0.012  # commanded closing past contact per finger: ~6.5 N grip per pad
 
 # Rules.
 EXCESS_STEPS = 5  # force above the band for this many consecutive control steps: excess_force
 TOUCH_MEMORY_STEPS = 3  # the head counts as touching for this many steps after a contact
-DROP_STEPS = 3  # no pad touching the tool for this many steps: tool_dropped
-DROP_DISTANCE_M = 0.02  # or the tool this far from the pads' mid-point
-GRIP_MIN_N = 1.0  # a slip is motion while both pads still squeeze the tool this hard
-SLIP_LIMIT_M = 0.006  # tool displaced in the grasp by more than this: tool_slipped
-SLIP_LIMIT_RAD = 0.35
+# dropped: no pad on the tool for 3 steps, or the tool 2 cm from the pads' mid-point; slipped:
+# moved 6 mm or 0.35 rad in the grasp while both pads squeeze it with 1 N.
+DROP = held_tool.DropRule(steps=3, away_m=0.02, slip_m=0.006, slip_rad=0.35, grip_min_n=1.0)
 GRID_U, GRID_V = 32, 16  # mark cells
 INK_RGB = np.array([0.08, 0.08, 0.12])
 
@@ -67,12 +63,11 @@ PEDESTAL_HALF_Z = 0.1
 # Every object stands on a riser this tall (plus height_offset): low enough horizontal approaches
 # would put the xArm's wrist housing into the table.
 RISER_M = 0.08
-# Privileged vector layout (34 values).
-P_POS, P_YAW, P_KIND, P_BAND = slice(0, 3), 3, slice(4, 7), slice(7, 11)
-P_Z0, P_DZ, P_RADII = 11, 12, slice(13, 13 + N_PROFILE_SAMPLES)
-P_FORCE_BAND, P_ERASED, P_INK, P_TOOL = slice(22, 24), 24, slice(25, 28), slice(28, 31)
-P_FORCE, P_ERASE_LENGTH, P_SUCCESS = 31, 32, 33
-PRIVILEGED_DIM = 34
+PRIVILEGED = PrivilegedLayout.parse(
+    "object_pos(3) object_yaw kind(3) band(4) profile_z0 profile_dz "
+    f"profile_radii({N_PROFILE_SAMPLES}) force_band(2) erased ink(3) tool_offset(3) force "
+    "erase_length success_fraction"
+)
 
 # Start: TCP this far in front of the band centre (along the surface normal), tool held.
 START_STANDOFF_M = 0.045
@@ -94,12 +89,6 @@ class WipeConfig:
         check_range("placement_range_m", self.placement_range_m, 0.0, 0.04)
         check_range("yaw_range_rad", self.yaw_range_rad, 0.0, 0.5)
         check_range("success_fraction", self.success_fraction, 0.05, 1.0)
-
-
-def _quat(mat) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, float).reshape(-1))
-    return q
 
 
 def _ink_band_mesh(o: WipeObject, per_cell: int = 2):
@@ -131,11 +120,6 @@ def _ink_band_mesh(o: WipeObject, per_cell: int = 2):
 def _norm3(v) -> float:
     """Length of a 3-vector (np.linalg.norm's overhead is most of the cost at this size)."""
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-def _yaw_mat(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def tcp_frame(normal: np.ndarray, tangent_v: np.ndarray, kind: int) -> np.ndarray:
@@ -184,22 +168,24 @@ class WipeTask(Task):
     5 %) with no failure. ``progress`` = erased fraction of the marked cells.
 
     **Failure.** ``excess_force``: pressing force above the object's band for 5 consecutive control
-    steps (83 ms; above the band nothing is erased either); ``tool_slipped``: the tool moved in the
+    steps (83 ms; above the band nothing is erased either); ``slipped``: the tool moved in the
     grasp by more than 6 mm or 0.35 rad while both pads still squeezed it (the load beat the grip
-    friction); ``tool_dropped``: no pad touched the tool for 3 control steps, or it is 2 cm off the
-    pads; ``sensor_damage`` (env rule): normalised gel deformation over the sensor's limit. Too
-    little force is no failure: it erases nothing.
+    friction); ``dropped``: no pad touched the tool for 3 control steps, or it is 2 cm off the
+    pads (both by ``vtbench.sim.held_tool.DropRule``); ``sensor_damage`` (env rule): normalised
+    gel deformation over the sensor's limit. Too little force is no failure: it erases nothing.
 
     **Perturbations.** The perturbation body is the object (``wipe/object``, a mocap body): the P
     protocol displaces it 2 cm up or down while the sponge is on it; the marks move with it.
 
-    **Privileged vector** (34): object base position (3), yaw (1), kind one-hot vase/plate/board
-    (3), band u_lo, u_hi, v_lo, v_hi (4), height of the first profile sample and the spacing (2),
-    9 profile radii (the face offset on flat objects) (9), force band lo/hi (2), erased fraction
-    (1), remaining ink in the lower and upper half of the band and overall (3), tool offset from
-    the pads' mid-point in the TCP frame (3), pressing force (1), erase length (1), success
-    fraction (1). Surface coordinates: vases u = azimuth (rad, 0 facing the robot), v = height
-    above the base; plate u = y, v = x; board u = y, v = z (m, object frame).
+    **Privileged vector** (34, ``PRIVILEGED``): ``object_pos`` object base position (3),
+    ``object_yaw`` (1), ``kind`` one-hot vase/plate/board (3), ``band`` u_lo, u_hi, v_lo, v_hi (4),
+    ``profile_z0`` height of the first profile sample and ``profile_dz`` the spacing (1 each),
+    ``profile_radii`` 9 profile radii (the face offset on flat objects) (9), ``force_band`` lo/hi
+    (2), ``erased`` fraction (1), ``ink`` remaining in the lower and upper half of the band and
+    overall (3), ``tool_offset`` from the pads' mid-point in the TCP frame (3), ``force`` pressing
+    force (1), ``erase_length`` (1), ``success_fraction`` (1). Surface coordinates: vases
+    u = azimuth (rad, 0 facing the robot), v = height above the base; plate u = y, v = x; board
+    u = y, v = z (m, object frame).
 
     | object | shape | size | sponge friction | force band (N) | erase length (mm) | set |
     | --- | --- | --- | --- | --- | --- | --- |
@@ -231,7 +217,7 @@ class WipeTask(Task):
     train_objects = TRAIN_OBJECTS
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 1500
-    privileged_dim = PRIVILEGED_DIM
+    privileged_layout = PRIVILEGED
     perturbation_body = "wipe/object"
     # The arm's set-points ramp over each control step: a step change every 1/60 s jerks the
     # friction-held tool and costs the solver extra Newton iterations (README, "Set-point ramp").
@@ -247,7 +233,7 @@ class WipeTask(Task):
         body = spec.worldbody.add_body(name="wipe/object", pos=[0.1, 0, 0], mocap=True)
         surf = dict(
             contype=0,
-            conaffinity=SURFACE_BIT | PAD_BIT | LINK_BIT | ARM_BIT,
+            conaffinity=Collision.TASK | Collision.PAD | Collision.LINK | Collision.ARM,
             friction=[o.friction, 0.005, 0.0001],
         )
         fp = o.footprint_m
@@ -377,8 +363,8 @@ class WipeTask(Task):
             pos=[0, 0, HANDLE_CENTER_Z],
             mass=HANDLE_MASS_KG,
             rgba=[0.25, 0.3, 0.6, 1],
-            contype=SURFACE_BIT,
-            conaffinity=OBJECT_BIT | LINK_BIT,
+            contype=Collision.TASK,
+            conaffinity=Collision.OBJECT | Collision.LINK,
             friction=[0.9, 0.01, 0.0001],
         )
         sponge = tool.add_body(name="wipe/sponge", pos=[0, 0, HEAD_CENTER_Z])
@@ -417,37 +403,22 @@ class WipeTask(Task):
             size=HEAD_HALF.tolist(),
             mass=HEAD_MASS_KG,
             rgba=[0.95, 0.8, 0.25, 1],
-            contype=OBJECT_BIT | SURFACE_BIT,
-            conaffinity=OBJECT_BIT,
+            contype=Collision.OBJECT | Collision.TASK,
+            conaffinity=Collision.OBJECT,
             condim=3,
             friction=[o.friction, 0.005, 0.0001],
             priority=2,
             solref=[0.004, 1.0],
             solimp=[0.95, 0.99, 0.001, 0.5, 2.0],
         )
-        # Pad-handle contacts: the pads' own gel stiffness, friction and impedance, with a
-        # stiffer friction reference so the grasp does not creep (see README, "grasp").
-        g = scene.embodiment.gripper_config
-        mu, torsion, roll = g.pad_friction
-        for pad in scene.gripper.pad_geoms:
-            spec.add_pair(
-                name=f"wipe/grip_{pad}",
-                geomname1=pad,
-                geomname2="wipe/handle",
-                condim=GRIP_CONDIM,
-                friction=[mu, mu, torsion, roll, roll],
-                solref=list(g.pad_solref),
-                solimp=list(GRIP_SOLIMP),
-                solreffriction=list(GRIP_SOLREF_FRICTION),
-            )
+        # Pad-handle contacts with a stiffer friction reference against creep (README, "grasp").
+        held_tool.add_grip_pairs(spec, scene, "wipe/tool", "wipe/handle", GRIP)
 
     def bind(self, model, scene):
         self.obj_body = model.body("wipe/object").id
         self.mocap = int(model.body_mocapid[self.obj_body])
         self.tool_body = model.body("wipe/tool").id
-        jnt = model.joint("wipe/tool_free").id
-        self.tool_qadr = int(model.jnt_qposadr[jnt])
-        self.tool_dadr = int(model.jnt_dofadr[jnt])
+        self.tool_qadr, self.tool_dadr = held_tool.free_joint(model, "wipe/tool_free")
         self.head_geom = model.geom("wipe/head").id
         sj = model.joint("wipe/sponge_joint").id
         self.sponge_qadr = int(model.jnt_qposadr[sj])
@@ -476,6 +447,8 @@ class WipeTask(Task):
             np.ones(GRID_U * GRID_V, bool),
         )
         self.pad_sites = [model.site(n).id for n in scene.gripper.pad_sites]
+        self.grip = scene.embodiment.gripper_config
+        self.watch = held_tool.GripWatch(DROP)
 
     # -- episode -------------------------------------------------------------------------------
     def _band_centre(self):
@@ -500,7 +473,7 @@ class WipeTask(Task):
             base = np.array([FRONT_X_M - p[0] + xy[0], xy[1], height])
         self._base = base
         self._yaw = yaw
-        rot = _yaw_mat(yaw)
+        rot = held_tool.yaw_mat(yaw)
         # Start facing the band's first corner (u_lo, lower quarter), tool held, 45 mm off.
         u0 = o.u_range[0]
         v0 = o.v_range[0] + 0.25 * (o.v_range[1] - o.v_range[0])
@@ -508,20 +481,16 @@ class WipeTask(Task):
         n_w, t_w = rot @ n, rot @ t
         pos = base + rot @ p + n_w * (FACE_OFFSET_M + START_STANDOFF_M)
         mat = tcp_frame(n_w, t_w, o.kind)
-        touching = TOOL_THICKNESS_M / 0.085 - 0.0006 / 0.085
-        squeezed = max(0.0, (TOOL_THICKNESS_M - 2 * GRIP_SQUEEZE_M) / 0.085)
+        g = self.grip
+        touching = held_tool.gripper_width(TOOL_THICKNESS_M, g) - held_tool.gripper_width(0.0006, g)
+        squeezed = max(0.0, held_tool.gripper_width(TOOL_THICKNESS_M - 2 * GRIP_SQUEEZE_M, g))
         return TcpStart(pos, mat, squeezed, finger_width=touching)
 
     def initialize_episode(self, model, data, rng, scene):
         data.mocap_pos[self.mocap] = self._base
         yaw = self._yaw
-        data.mocap_quat[self.mocap] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
-        tcp_pos = data.site_xpos[self.tcp_site].copy()
-        tcp_mat = data.site_xmat[self.tcp_site].reshape(3, 3).copy()
-        a = self.tool_qadr
-        data.qpos[a : a + 3] = tcp_pos
-        data.qpos[a + 3 : a + 7] = _quat(tcp_mat)
-        data.qvel[self.tool_dadr : self.tool_dadr + 6] = 0.0
+        data.mocap_quat[self.mocap] = held_tool.yaw_quat(yaw)
+        held_tool.place_in_hand(data, self.tool_qadr, self.tool_dadr, self.tcp_site)
         data.qpos[self.sponge_qadr : self.sponge_qadr + 3] = 0.0
         data.qvel[self.sponge_dadr : self.sponge_dadr + 3] = 0.0
         mujoco.mj_forward(model, data)
@@ -529,7 +498,7 @@ class WipeTask(Task):
         self._half_masks = np.array([self.ink.marked & h for h in self._halves], float)
         self._marked_counts = self._half_masks.sum(axis=1)
         self._excess = 0
-        self._no_grip = 0
+        self.watch.reset()
         self._fail = ""
         self._grasp_ref = None
         self._force = 0.0
@@ -604,17 +573,10 @@ class WipeTask(Task):
             self._slip = rel_pos - ref_pos
             c = (float(np.vdot(ref_mat, rel_mat)) - 1.0) / 2.0  # vdot = trace(ref^T rel)
             self._slip_angle = math.acos(min(1.0, max(-1.0, c)))
-        pads = scene.sensor.pads
-        touching = [p.contact_body == self.tool_body for p in pads]
-        gripped = all(touching) and min(p.normal_force for p in pads) > GRIP_MIN_N
-        self._no_grip = 0 if any(touching) else self._no_grip + 1
-        if not self._fail:
-            if self._no_grip >= DROP_STEPS or _norm3(rel_pos) > DROP_DISTANCE_M:
-                self._fail = "tool_dropped"
-            elif gripped and (
-                _norm3(self._slip) > SLIP_LIMIT_M or self._slip_angle > SLIP_LIMIT_RAD
-            ):
-                self._fail = "tool_slipped"
+        lost = self.watch.update(
+            scene.sensor.pads, self.tool_body, _norm3(self._slip), self._slip_angle, _norm3(rel_pos)
+        )
+        self._fail = self._fail or lost
         # The ink texture is only looked at by the cameras (15 Hz): refresh it at most every 4th
         # step.
         self._ink_dirty |= self.ink.last_erased > 0.0
@@ -673,36 +635,45 @@ class WipeTask(Task):
             "erase_gain": 20.0 * gain,
             "in_band_contact": 0.05 * float(lo <= f <= hi),
             "excess_force": -0.05 * max(0.0, f - hi) / hi,
-            "tool_slip": -0.2 * _norm3(self._slip) / SLIP_LIMIT_M,
+            "tool_slip": -0.2 * _norm3(self._slip) / DROP.slip_m,
             "success": 5.0 * float(evaluation.success),
         }
 
     def _static_privileged(self) -> np.ndarray:
+        """The fields fixed for the episode; ``privileged`` fills in the rest every step."""
         o = self.obj
-        out = np.zeros(PRIVILEGED_DIM)
-        out[P_KIND.start + o.kind] = 1.0
-        out[P_BAND] = [*o.u_range, *o.v_range]
         z, r = o.profile_samples()
-        out[P_Z0] = z[0]
-        out[P_DZ] = z[1] - z[0]
-        out[P_RADII] = r
-        out[P_FORCE_BAND] = o.force_band
-        out[P_ERASE_LENGTH] = o.erase_length_m
-        out[P_SUCCESS] = self.config.success_fraction
-        return out
+        zero3 = np.zeros(3)
+        return PRIVILEGED.pack(
+            object_pos=zero3,
+            object_yaw=0.0,
+            kind=np.eye(3)[o.kind],
+            band=[*o.u_range, *o.v_range],
+            profile_z0=z[0],
+            profile_dz=z[1] - z[0],
+            profile_radii=r,
+            force_band=o.force_band,
+            erased=0.0,
+            ink=zero3,
+            tool_offset=zero3,
+            force=0.0,
+            erase_length=o.erase_length_m,
+            success_fraction=self.config.success_fraction,
+        )
 
     def privileged(self, model, data):
         out = self._priv_static.copy()
-        out[P_POS] = data.xpos[self.obj_body]
+        at = PRIVILEGED.slice
+        out[at("object_pos")] = data.xpos[self.obj_body]
         xm = data.xmat[self.obj_body]
-        out[P_YAW] = np.arctan2(xm[3], xm[0])
-        out[P_ERASED] = self.ink.erased_fraction
+        out[at("object_yaw")] = np.arctan2(xm[3], xm[0])
+        out[at("erased")] = self.ink.erased_fraction
         left = self._half_masks @ self.ink.ink
-        out[P_INK] = np.divide(
+        out[at("ink")] = np.divide(
             left, self._marked_counts, out=np.zeros(3), where=self._marked_counts > 0
         )
-        out[P_TOOL] = self._rel_pos
-        out[P_FORCE] = self._force
+        out[at("tool_offset")] = self._rel_pos
+        out[at("force")] = self._force
         return out
 
     def expert(self):

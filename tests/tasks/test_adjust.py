@@ -206,7 +206,7 @@ def test_rotation_shows_a_curl_field_with_the_rotations_sign():
 def test_info_and_privileged():
     env = make()
     obs, info = env.reset(seed=0)
-    assert obs["privileged"].shape == (env.unwrapped.task.privileged_dim,)
+    assert obs["privileged"].shape == (env.unwrapped.task.privileged_layout.size,)
     for key in ("rotation_deg", "rotation_rate_deg_s", "grip_force", "held", "height_offset"):
         assert key in info
     assert 0.0 <= info["height_offset"] <= 0.02  # drawn from the training range

@@ -70,7 +70,7 @@ def test_registered_with_documented_objects():
     assert CutConfig().object == "cucumber" and CutConfig().tool == "knife"
     env = make()
     obs, info = env.reset(seed=0)
-    assert obs["privileged"].shape == (CutTask.privileged_dim,)
+    assert obs["privileged"].shape == (CutTask.privileged_layout.size,)
     assert env.observation_space.contains(obs)
     assert info["cut_fraction"] == 0.0 and not info["success"]
     env.close()

@@ -95,7 +95,7 @@ def test_registered_with_the_papers_objects():
     env = make()
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    assert obs["privileged"].shape == (PeelTask.privileged_dim,)
+    assert obs["privileged"].shape == (PeelTask.privileged_layout.size,)
     assert info["progress"] == 0.0 and not info["success"] and info["fail"] == ""
     env.close()
 

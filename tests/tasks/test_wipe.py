@@ -13,6 +13,7 @@ import vtbench  # noqa: F401  (registers the envs)
 from vtbench.agents.protocol import episode_spec
 from vtbench.core.errors import UnknownNameError
 from vtbench.perturb import VerticalDisplacement
+from vtbench.sim.held_tool import DROPPED, SLIPPED
 
 BAND = (1.5, 8.0)
 ERASE_LENGTH = 0.01
@@ -176,7 +177,7 @@ def test_opening_the_gripper_drops_the_tool():
         _, _, terminated, _, info = env.step(a)
         if terminated:
             break
-    assert info["fail"] == "tool_dropped"
+    assert info["fail"] == DROPPED
 
 
 def test_tool_moved_in_the_grasp_is_a_slip():
@@ -190,7 +191,7 @@ def test_tool_moved_in_the_grasp_is_a_slip():
     qadr = u.task.tool_qadr
     u.data.qpos[qadr : qadr + 3] += tcp_mat[:, 2] * 0.009  # 9 mm out along the fingers
     _, _, terminated, _, info = env.step(a)
-    assert terminated and info["fail"] == "tool_slipped"
+    assert terminated and info["fail"] == SLIPPED
 
 
 # -- the expert --------------------------------------------------------------------------------------

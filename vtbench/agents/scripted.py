@@ -7,6 +7,8 @@ reproducible from observations and actions alone.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vtbench.agents.protocol import EpisodeSpec
@@ -24,6 +26,55 @@ def normal_load(field_mm: np.ndarray, floor_mm: float = 0.03) -> float:
 def shear_mean(field_mm: np.ndarray) -> np.ndarray:
     """Mean tangential marker displacement (mm) over the pad, in the pad frame."""
     return field_mm[..., :2].reshape(-1, 2).mean(axis=0)
+
+
+def axial_shear(obs) -> float:
+    """Summed mean shear (mm) of both pads along the fingers (pad x): a held tool's axial load.
+
+    A load on a friction-held tool pushes it along the fingers, dragging both gels with it; the
+    sum is proportional to that load (its weight while it hangs free).
+    """
+    return float(shear_mean(obs["tactile_left"])[0] + shear_mean(obs["tactile_right"])[0])
+
+
+def peak_shear(field_mm: np.ndarray) -> float:
+    """Largest tangential marker displacement (mm) over the pad: what the shear limit bounds."""
+    return float(np.sqrt((field_mm[..., 0] ** 2 + field_mm[..., 1] ** 2).max()))
+
+
+class AccelLimited:
+    """A commanded velocity (per control step) whose change per step is bounded: the hand never
+    jerks, so a friction-held tool's inertia does not load the gel or shake the tool loose.
+
+    ``per_axis`` bounds each component's change (a box), else the change vector's length.
+    """
+
+    def __init__(self, accel: float, size: int = 3, per_axis: bool = False):
+        self.accel = accel
+        self.per_axis = per_axis
+        self.vel = np.zeros(size)
+
+    def follow(self, want) -> np.ndarray:
+        """Moves the velocity toward ``want`` by at most ``accel``; returns the new velocity."""
+        change = np.asarray(want) - self.vel
+        if self.per_axis:
+            change = np.clip(change, -self.accel, self.accel)
+        else:
+            c = float(np.linalg.norm(change))
+            if c > self.accel:
+                change *= self.accel / c
+        self.vel = self.vel + change
+        return self.vel
+
+    def toward(self, offset: np.ndarray, max_speed: float) -> np.ndarray:
+        """Velocity toward a goal ``offset`` away, braking so that it stops there: at most
+        ``max_speed``, ``sqrt(2 accel distance)`` and the distance itself."""
+        dist = float(np.linalg.norm(offset))
+        if dist < 1e-9:
+            want = np.zeros_like(self.vel)
+        else:
+            want = offset / dist * min(max_speed, math.sqrt(2.0 * self.accel * dist), dist)
+        return self.follow(want)
 
 
 class ScriptedExpert:

@@ -182,8 +182,9 @@ class VTEnv(gym.Env):
         if self.obs_mode == "all":
             obs["rgb_third"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
             obs["depth_wrist"] = spaces.Box(0.0, DEPTH_FAR_M, (h, w), np.float32)
-        if self.privileged_obs and self.task.privileged_dim:
-            obs["privileged"] = spaces.Box(-10.0, 10.0, (self.task.privileged_dim,), np.float32)
+        size = self.task.privileged_layout.size
+        if self.privileged_obs and size:
+            obs["privileged"] = spaces.Box(-10.0, 10.0, (size,), np.float32)
         return spaces.Dict(obs)
 
     # ---------------------------------------------------------------------------------------------

@@ -5,8 +5,8 @@ props to the scene, places them at reset, and judges the episode. Everything els
 sensors, cameras, perturbations, the 60 Hz loop, action checks) is the env's.
 
 A task's class docstring is its page: Description / Randomization / Success / Failure /
-Perturbations sections and the object table. ``tasks/probe`` is the smallest complete task: copy
-its folder to start a new one.
+Perturbations sections, the privileged layout's field names and the object table.
+``tasks/probe`` is the smallest complete task: copy its folder to start a new one.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
+from vtbench.core.privileged import PrivilegedLayout
 from vtbench.sensors.specs import TactileSpec
 from vtbench.sim.gripper import GripperNames
 
@@ -95,7 +96,8 @@ class Task:
     train_objects: ClassVar[tuple[str, ...]] = ()
     eval_objects: ClassVar[tuple[str, ...]] = ()
     max_episode_steps: ClassVar[int] = 600
-    privileged_dim: ClassVar[int] = 0
+    # Named fields of ``obs["privileged"]``; the task's page lists every name.
+    privileged_layout: ClassVar[PrivilegedLayout] = PrivilegedLayout()
     perturbation_body: ClassVar[str | None] = None  # body the P-protocol displacement moves
     # How set-points move between control steps: "hold" or "linear" (a ramp over the substeps);
     # see vtbench.sim.arena.PhysicsConfig. A task's expert is tuned for its choice.
@@ -147,7 +149,8 @@ class Task:
         return {"progress": evaluation.progress, "success": 5.0 * float(evaluation.success)}
 
     def privileged(self, model, data) -> np.ndarray:
-        return np.zeros(self.privileged_dim)
+        """The privileged vector, laid out as ``privileged_layout`` (build it with its ``pack``)."""
+        return np.zeros(self.privileged_layout.size)
 
     def expert(self):
         """Returns the scripted expert agent of this family (``vtbench.agents`` protocol)."""

@@ -22,7 +22,8 @@ from vtbench.core.errors import unknown_name
 from vtbench.sensors.specs import get_sensor
 from vtbench.sensors.tactile import TactileSensor
 from vtbench.sim.arena import PhysicsConfig, new_arena, physics_step
-from vtbench.sim.gripper import OBJECT_BIT, GripperConfig, add_gripper, width_to_finger_pos
+from vtbench.sim.gripper import GripperConfig, add_gripper, width_to_finger_pos
+from vtbench.sim.held_tool import Collision
 
 INDENTERS = ("sphere", "flat", "cylinder")
 
@@ -98,8 +99,8 @@ class ProbeBench:
             size=size,
             mass=0.02,
             friction=[c.friction, 0.02, 0.0001],
-            contype=OBJECT_BIT,
-            conaffinity=OBJECT_BIT,
+            contype=Collision.OBJECT,
+            conaffinity=Collision.OBJECT,
             condim=4,
             rgba=[0.3, 0.5, 0.8, 1],
         )
@@ -197,8 +198,8 @@ def squeeze_box(sensor: str = "xense", width_m: float = 0.03, squeeze_m: float =
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[0.02, width_m / 2, 0.02],
         mass=0.05,
-        contype=OBJECT_BIT,
-        conaffinity=OBJECT_BIT,
+        contype=Collision.OBJECT,
+        conaffinity=Collision.OBJECT,
         condim=4,
     )
     model = spec.compile()

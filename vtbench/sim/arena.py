@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from vtbench.core.errors import unknown_name
-from vtbench.sim.gripper import OBJECT_BIT
+from vtbench.sim.held_tool import Collision
 
 TABLE_HALF_SIZE = (0.6, 0.6, 0.025)
 
@@ -93,8 +93,8 @@ def new_arena(physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjSpec:
         size=list(TABLE_HALF_SIZE),
         pos=[0, 0, -TABLE_HALF_SIZE[2]],
         material="table",
-        contype=OBJECT_BIT,
-        conaffinity=OBJECT_BIT | 2 | 4,
+        contype=Collision.OBJECT,
+        conaffinity=Collision.OBJECT | Collision.PAD | Collision.LINK,
         friction=[0.8, 0.005, 0.0001],
     )
     world.add_light(name="key", pos=[0.3, -0.3, 1.2], dir=[-0.25, 0.25, -1], diffuse=[0.6] * 3)

@@ -14,8 +14,8 @@ Each pad has:
 - a non-colliding frame geom on the gel surface that carries MuJoCo's native ``tactile`` sensor on a
   builtin plate mesh with one taxel per marker (the plate's vertices lie in the geom's y-z plane, so
   the frame geom's x axis is the pad normal);
-- collision bits: objects and the table use bit 1; pads use contype 2 so the two pads never collide
-  with each other, and finger links use contype 4.
+- collision bits (:class:`vtbench.sim.held_tool.Collision`): pads are ``PAD`` and collide with
+  ``OBJECT`` only, so the two pads never collide with each other; finger links are ``LINK``.
 """
 
 from __future__ import annotations
@@ -26,10 +26,7 @@ import mujoco
 import numpy as np
 
 from vtbench.sensors.specs import TactileSpec
-
-OBJECT_BIT = 1
-PAD_BIT = 2
-LINK_BIT = 4
+from vtbench.sim.held_tool import Collision, mat_to_quat
 
 SIDES = ("left", "right")
 
@@ -89,8 +86,8 @@ def add_gripper(
         pos=[0, 0, 0.012],
         mass=config.hand_mass_kg,
         rgba=[0.2, 0.2, 0.22, 1],
-        contype=LINK_BIT,
-        conaffinity=OBJECT_BIT,
+        contype=Collision.LINK,
+        conaffinity=Collision.OBJECT,
     )
     hand.add_site(name=f"{prefix}tcp", pos=[0, 0, config.palm_offset_m], size=[0.003, 0, 0])
     # Wrist camera behind the palm, looking along +z at the fingertips (cameras look along their -z).
@@ -122,8 +119,8 @@ def add_gripper(
             pos=[0, link_y, 0.024 + (tip_z - 0.024) / 2],
             mass=config.finger_mass_kg,
             rgba=[0.35, 0.35, 0.38, 1],
-            contype=LINK_BIT,
-            conaffinity=OBJECT_BIT,
+            contype=Collision.LINK,
+            conaffinity=Collision.OBJECT,
         )
         # Pad body at the gel surface; its frame is the pad frame (x along the finger toward the tip,
         # z the outward normal, toward the other finger). For the left finger the normal is -y.
@@ -141,8 +138,8 @@ def add_gripper(
             pos=[0, 0, -gel / 2],
             mass=0.005,
             rgba=[0.85, 0.85, 0.8, 1],
-            contype=PAD_BIT,
-            conaffinity=OBJECT_BIT,
+            contype=Collision.PAD,
+            conaffinity=Collision.OBJECT,
             condim=4,
             friction=list(config.pad_friction),
             solref=list(config.pad_solref),
@@ -230,7 +227,7 @@ def _pad_quat(sign: float) -> list[float]:
     x = np.array([0.0, 0.0, 1.0])
     z = np.array([0.0, -sign, 0.0])
     y = np.cross(z, x)
-    return _mat_to_quat(np.column_stack([x, y, z]))
+    return mat_to_quat(np.column_stack([x, y, z])).tolist()
 
 
 def _frame_quat() -> list[float]:
@@ -238,13 +235,7 @@ def _frame_quat() -> list[float]:
     x = np.array([0.0, 0.0, 1.0])
     y = np.array([0.0, 1.0, 0.0])
     z = np.cross(x, y)  # = -pad x; rows then run from the tip toward the palm, fixed in binding
-    return _mat_to_quat(np.column_stack([x, y, z]))
-
-
-def _mat_to_quat(mat: np.ndarray) -> list[float]:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, mat.reshape(-1))
-    return quat.tolist()
+    return mat_to_quat(np.column_stack([x, y, z])).tolist()
 
 
 def width_to_finger_pos(width: float, config: GripperConfig) -> float:

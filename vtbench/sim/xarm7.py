@@ -34,9 +34,9 @@ controllers, so the servos only carry the payload (gripper and grasped object), 
 All of this suits the ``implicitfast`` integrator (joint damping and the servos' velocity gains are
 integrated implicitly).
 
-Collisions: arm geoms use ``contype = ARM_BIT`` (8) and ``conaffinity = 1``. Links never collide
-with each other (no shared bit between contype and conaffinity), but they do collide with the table
-and objects, which use bit 1. (The gripper uses bits 2 and 4.)
+Collisions (:class:`vtbench.sim.held_tool.Collision`): arm geoms use ``contype = ARM`` and
+``conaffinity = OBJECT``. Links never collide with each other (no shared bit between contype and
+conaffinity), but they do collide with the table and objects.
 """
 
 from __future__ import annotations
@@ -46,8 +46,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-ARM_BIT = 8
-OBJECT_BIT = 1
+from vtbench.sim.held_tool import Collision
 
 NUM_JOINTS = 7
 
@@ -214,8 +213,8 @@ def build_xarm7(
         type=_CYLINDER,
         size=[0.065, 0.0],
         fromto=[0.0, 0.0, 0.0, 0.0, 0.0, 0.13],
-        contype=ARM_BIT,
-        conaffinity=OBJECT_BIT,
+        contype=Collision.ARM,
+        conaffinity=Collision.OBJECT,
         rgba=rgba,
     )
 
@@ -251,8 +250,8 @@ def build_xarm7(
                 type=gtype,
                 size=[radius, 0.0, 0.0],
                 fromto=list(fromto),
-                contype=ARM_BIT,
-                conaffinity=OBJECT_BIT,
+                contype=Collision.ARM,
+                conaffinity=Collision.OBJECT,
                 density=0.0,  # inertia comes from the published values above
                 rgba=rgba,
             )
