@@ -81,9 +81,9 @@ def test_scene_uses_only_the_collision_bits(env_id):
     bits = model.geom_contype | model.geom_conaffinity
     unknown = sorted({int(b) & ~known for b in bits} - {0})
     assert not unknown, f"{env_id} uses collision bits outside vtbench.sim.held_tool.Collision"
-    # The two pads never collide with each other.
+    # The two pads (a gel and its rigid backing each) never collide with each other.
     pad = model.geom_contype == Collision.PAD
-    assert pad.sum() == 2 and not (model.geom_conaffinity[pad] & Collision.PAD).any()
+    assert pad.sum() == 4 and not (model.geom_conaffinity[pad] & Collision.PAD).any()
     env.close()
 
 
