@@ -14,6 +14,7 @@ import pytest
 from vtbench.core.registry import get_task
 from vtbench.data import collect as C
 from vtbench.data import store
+from vtbench.eval.protocols import is_evaluation_seed
 
 
 def test_collection_seeds_are_not_evaluation_seeds(probe_dataset):
@@ -31,7 +32,7 @@ def test_collection_seeds_are_not_evaluation_seeds(probe_dataset):
     assert all(EVAL_SEED_RANGE[0] <= s < EVAL_SEED_RANGE[1] for s in eval_seeds)
     stored = [e["seed"] for e in store.load_index(probe_dataset)]
     assert stored and not set(stored) & eval_seeds
-    assert not any(C.is_evaluation_seed(s) for s in stored)
+    assert not any(is_evaluation_seed(s) for s in stored)
 
 
 def test_overlap_with_evaluation_seeds_raises(tmp_path):
@@ -55,17 +56,12 @@ def test_overlap_with_evaluation_seeds_raises(tmp_path):
     assert not (tmp_path / "d").exists()  # raised before anything was written
 
 
-def test_fallback_range_check_without_the_evaluation_layer(monkeypatch):
-    monkeypatch.setitem(sys.modules, "vtbench.eval.protocols", None)  # import fails
-    C.protocol_seeds.cache_clear()
-    try:
-        assert C.is_evaluation_seed(10**8) and C.is_evaluation_seed(2 * 10**8 - 1)
-        assert not C.is_evaluation_seed(10**8 - 1) and not C.is_evaluation_seed(2 * 10**8)
-        with pytest.raises(C.SeedOverlapError):
-            C.check_collection_seeds([150_000_000])
-    finally:
-        monkeypatch.undo()
-        C.protocol_seeds.cache_clear()
+def test_the_evaluation_seed_range_is_checked_beyond_the_protocol_seeds():
+    assert is_evaluation_seed(10**8) and is_evaluation_seed(2 * 10**8 - 1)
+    assert not is_evaluation_seed(10**8 - 1) and not is_evaluation_seed(2 * 10**8)
+    assert 150_000_000 not in C.protocol_seeds()  # in the range, though no protocol uses it
+    with pytest.raises(C.SeedOverlapError):
+        C.check_collection_seeds([150_000_000])
 
 
 def test_slot_plan_objects_embodiments_and_recovery_fraction():

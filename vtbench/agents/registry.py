@@ -101,6 +101,11 @@ def unregister_agent(name: str) -> None:
     _REGISTERED.pop(name, None)
 
 
+def is_registered(name: str) -> bool:
+    """Whether ``name`` comes from a :func:`register_agent` call (made in this process only)."""
+    return name in _REGISTERED
+
+
 def _doc_line(obj) -> str:
     doc = (getattr(obj, "__doc__", None) or "").strip()
     return doc.splitlines()[0] if doc else ""

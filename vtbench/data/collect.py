@@ -27,13 +27,13 @@ from the seed, for 0.2 s), each triggered after 20-60 control steps in contact (
 ``vtbench.data.labels`` then labels ``out_of_band`` and ``recovery`` steps (run at the end of
 collection).
 
-Workers: ``--workers N`` > 1 runs N worker processes (``forkserver`` start, falling back to
-``spawn``; one pipe and one slot in flight per worker); each worker keeps its env(s) alive across
+Workers: ``--workers N`` > 1 runs N worker processes of the shared pool (:mod:`vtbench.workers`:
+``forkserver`` start, one slot in flight per worker); each worker keeps its env(s) alive across
 slots (at most two, one per embodiment) and writes its episode files itself; the parent only appends
 to the index and drives the progress bar. A worker that dies (segfault, OOM kill, ``os._exit``) has
-its slot retried once on a fresh worker; if that one dies too the slot is recorded as an error
-(``CollectSummary.errors``, ``dataset.json`` ``last_collect``) and the collection goes on; running
-the command again retries it.
+its slot retried once on a fresh worker; if that one dies too the slot is recorded as an error with
+the end of the worker's stderr (``CollectSummary.errors``, ``dataset.json`` ``last_collect``) and
+the collection goes on; running the command again retries it.
 
 Interruption: SIGINT and SIGTERM (turned into ``KeyboardInterrupt`` while :func:`collect` runs in the
 main thread) stop the workers, remove the temporary file of the episode being written, keep every
@@ -42,16 +42,14 @@ finished episode file and exit with a message; run the same command again to fin
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
 import math
-import multiprocessing as mp
 import os
-import signal
 import sys
 import time
-import traceback
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -61,6 +59,15 @@ from typing import Any
 import numpy as np
 
 from vtbench.data import store
+from vtbench.eval.protocols import (
+    P_DISTANCE_M,
+    P_DURATION_S,
+    PROTOCOLS,
+    build_work_list,
+    is_evaluation_seed,
+    object_kwarg,
+)
+from vtbench.workers import interrupt_on_signals
 
 EMBODIMENTS = ("xarm7", "tacumi")
 COLLECT_SEED_SPAN = 10**8
@@ -77,24 +84,9 @@ class SeedOverlapError(ValueError):
 # Seeds
 
 
-def is_evaluation_seed(seed: int) -> bool:
-    """True if ``seed`` is reserved for evaluation (the evaluation layer decides)."""
-    try:
-        from vtbench.eval.protocols import is_evaluation_seed as _is_eval
-    except ImportError:
-        # The ONE fallback copy of the rule, used only while vtbench.eval.protocols is absent:
-        # evaluation seeds live in [10**8, 2 * 10**8) (the evaluation layer's EVAL_SEED_RANGE).
-        return 10**8 <= int(seed) < 2 * 10**8
-    return bool(_is_eval(int(seed)))
-
-
 @functools.lru_cache(maxsize=1)
 def protocol_seeds() -> frozenset[int]:
-    """The explicit seeds of every registered evaluation protocol (empty if none is available)."""
-    try:
-        from vtbench.eval.protocols import PROTOCOLS, build_work_list
-    except ImportError:
-        return frozenset()
+    """The explicit seeds of every registered evaluation protocol."""
     seeds: set[int] = set()
     for name, proto in PROTOCOLS.items():
         try:
@@ -211,17 +203,6 @@ def resolve_objects(task_cls, objects) -> tuple[str, ...]:
     return tuple(objects)
 
 
-def object_kwarg(task_cls) -> str | None:
-    """The task Config field that selects the object (the evaluation layer's rule, if present)."""
-    try:
-        from vtbench.eval.protocols import object_kwarg as _okw
-
-        return _okw(task_cls)
-    except ImportError:  # pragma: no cover - the evaluation layer is normally installed
-        fields = {f.name for f in dataclasses.fields(task_cls.Config)}
-        return "object" if "object" in fields else None
-
-
 def _perturbed(sub: int, fraction: Fraction) -> bool:
     """Exactly floor(F * n) of the first n indices are perturbed, spread evenly."""
     return math.floor((sub + 1) * fraction) > math.floor(sub * fraction)
@@ -258,10 +239,6 @@ def perturbation_specs(slot: Slot, seed: int, body_mass_kg: float) -> list[dict[
     """The perturbation of a perturbed slot's attempt (a pure function of slot, seed and mass)."""
     if slot.perturb is None:
         return []
-    try:  # the P protocol's displacement, as the evaluation layer defines it
-        from vtbench.eval.protocols import P_DISTANCE_M, P_DURATION_S
-    except ImportError:  # pragma: no cover - the evaluation layer is normally installed
-        P_DISTANCE_M, P_DURATION_S = 0.02, 0.1
     rng = np.random.default_rng([seed, 0x5EED])
     after = int(rng.integers(20, 61))
     if slot.perturb == "vertical_displacement":
@@ -269,7 +246,7 @@ def perturbation_specs(slot: Slot, seed: int, body_mass_kg: float) -> list[dict[
         return [
             {
                 "kind": "vertical_displacement",
-                "distance_m": P_DISTANCE_M,
+                "distance_m": P_DISTANCE_M,  # the P protocol's displacement
                 "direction": direction,
                 "after_contact_steps": after,
                 "duration_s": P_DURATION_S,
@@ -369,7 +346,7 @@ class _Worker:
         self.kwargs[key] = kwargs
         return env
 
-    def run_slot(self, slot: Slot) -> dict[str, Any]:
+    def run(self, slot: Slot) -> dict[str, Any]:
         cfg = self.cfg
         env = self.env(slot.object, slot.embodiment)
         mass = perturbation_body_mass(env)
@@ -425,56 +402,6 @@ class _Worker:
         for env in self.envs.values():
             env.close()
         self.envs.clear()
-
-
-_WORKER: _Worker | None = None
-
-
-def _init_worker(cfg: CollectConfig) -> None:
-    global _WORKER
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    _WORKER = _Worker(cfg)
-
-
-def _run_in_worker(slot: Slot) -> dict[str, Any]:
-    assert _WORKER is not None
-    return _WORKER.run_slot(slot)
-
-
-def _worker_main(conn, cfg: CollectConfig) -> None:
-    """A worker process: runs the slots the parent sends, one at a time, until it sends None."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it terminates us
-    try:
-        _init_worker(cfg)
-    except Exception as exc:
-        _send_error(conn, None, exc)
-        return
-    try:
-        while True:
-            try:
-                slot = conn.recv()
-            except EOFError:  # the parent is gone
-                return
-            if slot is None:
-                return
-            try:
-                result = _run_in_worker(slot)
-            except Exception as exc:
-                _send_error(conn, slot.key, exc)
-                continue
-            conn.send(("ok", result))
-    finally:
-        if _WORKER is not None:
-            _WORKER.close()
-
-
-def _send_error(conn, key: str | None, exc: BaseException) -> None:
-    tb = traceback.format_exc()
-    try:
-        conn.send(("error", key, exc, tb))
-    except Exception:  # an exception that does not pickle
-        conn.send(("error", key, RuntimeError(f"{type(exc).__name__}: {exc}"), tb))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -603,13 +530,6 @@ def check_compatible(previous: dict[str, Any] | None, cfg: CollectConfig) -> Non
         )
 
 
-def _start_context(method: str):
-    try:
-        return mp.get_context(method)
-    except ValueError:
-        return mp.get_context("spawn")
-
-
 def collect(cfg: CollectConfig) -> CollectSummary:
     """Collects (or resumes collecting) expert demonstrations into ``cfg.out``."""
     from vtbench.core.registry import get_task
@@ -627,98 +547,82 @@ def collect(cfg: CollectConfig) -> CollectSummary:
     root = Path(cfg.out)
     root.mkdir(parents=True, exist_ok=True)
     lock = _acquire_lock(root)
-    restore = _interrupt_on_sigterm()
     try:
-        check_compatible(store.load_dataset_meta(root).get("collection"), cfg)
-        remove_stale_temp_files(root)
-        entries = store.rebuild_index(root)
-        done = done_slots(entries)
-        pending = [s for s in slots if s.key not in done]
-        if cfg.limit is not None:
-            pending = pending[: max(0, cfg.limit)]
-        store.update_dataset_meta(
-            root,
-            task=task_cls.name,
-            env_id=task_cls.env_id(),
-            collection={**cfg.to_dict(), "objects": list(objects), "seed_scheme": SEED_SCHEME},
-        )
-        summary = CollectSummary(
-            str(root),
-            len(slots),
-            len(slots) - len([s for s in slots if s.key not in done]),
-            0,
-            [],
-            0,
-            0,
-            0.0,
-            0,
-        )
-        t0 = time.perf_counter()
-        bar = _progress(cfg, len(slots), summary.already_done)
-        try:
-            for result in _results(cfg, pending):
-                for entry in result["files"]:
-                    store.append_index(root, entry)
-                    if entry["kind"] == "failure":
-                        summary.failures_kept += 1
-                summary.attempts += result["attempts"]
-                summary.steps += result["steps"]
-                if result.get("error"):
-                    summary.errors[result["slot"]] = result["error"]
-                elif result["ok"]:
-                    summary.new += 1
-                else:
-                    summary.gave_up.append(result["slot"])
+        with interrupt_on_signals():
+            check_compatible(store.load_dataset_meta(root).get("collection"), cfg)
+            remove_stale_temp_files(root)
+            entries = store.rebuild_index(root)
+            done = done_slots(entries)
+            pending = [s for s in slots if s.key not in done]
+            if cfg.limit is not None:
+                pending = pending[: max(0, cfg.limit)]
+            store.update_dataset_meta(
+                root,
+                task=task_cls.name,
+                env_id=task_cls.env_id(),
+                collection={**cfg.to_dict(), "objects": list(objects), "seed_scheme": SEED_SCHEME},
+            )
+            summary = CollectSummary(
+                str(root),
+                len(slots),
+                len(slots) - len([s for s in slots if s.key not in done]),
+                0,
+                [],
+                0,
+                0,
+                0.0,
+                0,
+            )
+            t0 = time.perf_counter()
+            bar = _progress(cfg, len(slots), summary.already_done)
+            try:
+                for result in _results(cfg, pending):
+                    for entry in result["files"]:
+                        store.append_index(root, entry)
+                        if entry["kind"] == "failure":
+                            summary.failures_kept += 1
+                    summary.attempts += result["attempts"]
+                    summary.steps += result["steps"]
+                    if result.get("error"):
+                        summary.errors[result["slot"]] = result["error"]
+                    elif result["ok"]:
+                        summary.new += 1
+                    else:
+                        summary.gave_up.append(result["slot"])
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(
+                            new=summary.new, gave_up=len(summary.gave_up), refresh=False
+                        )
+            except KeyboardInterrupt:
+                remove_stale_temp_files(root)  # the workers are stopped: their temp files go
+                print(
+                    f"collection interrupted: {summary.already_done + summary.new} of "
+                    f"{len(slots)} episode(s) are on disk in {root}; run the same command again "
+                    f"to finish",
+                    file=sys.stderr,
+                )
+                raise
+            finally:
                 if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(new=summary.new, gave_up=len(summary.gave_up), refresh=False)
-        except KeyboardInterrupt:
-            remove_stale_temp_files(root)  # the workers are stopped: their temp files go
-            print(
-                f"collection interrupted: {summary.already_done + summary.new} of "
-                f"{len(slots)} episode(s) are on disk in {root}; run the same command again "
-                f"to finish",
-                file=sys.stderr,
-            )
-            raise
-        finally:
-            if bar is not None:
-                bar.close()
-        if summary.errors:
-            print(
-                f"warning: {len(summary.errors)} slot(s) recorded as errors (their worker died "
-                f"twice; run the same command again to retry them): "
-                + ", ".join(sorted(summary.errors)[:20]),
-                file=sys.stderr,
-            )
-        summary.seconds = time.perf_counter() - t0
-        store.rebuild_index(root)
-        if cfg.label and summary.new + summary.failures_kept > 0:
-            from vtbench.data.labels import label_dataset
+                    bar.close()
+            if summary.errors:
+                print(
+                    f"warning: {len(summary.errors)} slot(s) recorded as errors (their worker died "
+                    f"twice; run the same command again to retry them): "
+                    + ", ".join(sorted(summary.errors)[:20]),
+                    file=sys.stderr,
+                )
+            summary.seconds = time.perf_counter() - t0
+            store.rebuild_index(root)
+            if cfg.label and summary.new + summary.failures_kept > 0:
+                from vtbench.data.labels import label_dataset
 
-            label_dataset(root)
-        store.update_dataset_meta(root, last_collect=summary.to_dict())
-        return summary
+                label_dataset(root)
+            store.update_dataset_meta(root, last_collect=summary.to_dict())
+            return summary
     finally:
-        restore()
         lock.unlink(missing_ok=True)
-
-
-def _interrupt_on_sigterm():
-    """Makes SIGTERM raise KeyboardInterrupt (like SIGINT) in the main thread; returns the undo."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except (ValueError, OSError):
-        return lambda: None
-    return lambda: signal.signal(signal.SIGTERM, old)
 
 
 def _progress(cfg: CollectConfig, total: int, initial: int):
@@ -743,7 +647,7 @@ def _results(cfg: CollectConfig, pending: list[Slot]):
         worker = _Worker(cfg)
         try:
             for slot in pending:
-                yield worker.run_slot(slot)
+                yield worker.run(slot)
         finally:
             worker.close()
         return
@@ -763,112 +667,28 @@ def _error_result(slot: Slot, why: str) -> dict[str, Any]:
 
 
 def _process_results(cfg: CollectConfig, pending: list[Slot]):
-    """Own worker processes, one slot in flight each; a dead worker's slot is retried once on a
-    fresh worker, then yielded as an error result (``"error"`` set). A slot that raises in a
-    worker re-raises here (as multiprocessing.Pool did)."""
-    from collections import Counter, deque
-    from multiprocessing.connection import wait
+    """The shared worker pool (:mod:`vtbench.workers`), each worker a :class:`_Worker`: a dead
+    worker's slot is retried once on a fresh worker, then yielded as an error result
+    (``"error"`` set). A slot that raises in a worker re-raises here (as a local run would)."""
+    from vtbench.workers import ItemFailed, Lost, PoolConfig, run_pool
 
-    ctx = _start_context(cfg.start_method)
-    queue = deque(pending)
-    procs: dict[Any, Any] = {}  # connection -> process
-    busy: dict[Any, Slot] = {}  # connection -> slot it is running
-    tries: Counter = Counter()
-    clean = False
-
-    def spawn():
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, cfg), daemon=True)
-        proc.start()
-        child.close()
-        procs[parent] = proc
-        return parent
-
-    def submit(conn) -> bool:
-        if not queue:
-            return True
-        busy[conn] = slot = queue.popleft()
-        try:
-            conn.send(slot)
-        except OSError:
-            return False
-        return True
-
-    def lose(conn):
-        """A dead worker: drop it, requeue its slot once; returns an error result or None."""
-        proc = procs.pop(conn)
-        proc.join(timeout=5)
-        slot = busy.pop(conn)
-        conn.close()
-        why = f"worker process {proc.pid} died (exit code {proc.exitcode}) while running slot {slot.key}"
-        tries[slot.key] += 1
-        out = None
-        if tries[slot.key] <= 1:
-            print(f"warning: {why}; retrying it on a fresh worker", file=sys.stderr)
-            queue.appendleft(slot)
-        else:
-            print(f"warning: {why} again; recorded as an error", file=sys.stderr)
-            out = _error_result(slot, why)
-        if queue:
-            fresh = spawn()
-            if not submit(fresh):
-                dead.append(fresh)
-        return out
-
-    dead: list[Any] = []
+    pool_cfg = PoolConfig(
+        workers=cfg.workers,
+        start_method=cfg.start_method,
+        preload=("vtbench", "vtbench.data.collect"),
+        noun="slot",
+    )
+    jobs = [(slot,) for slot in pending]
     try:
-        for _ in range(min(cfg.workers, len(pending))):
-            spawn()
-        for conn in list(procs):
-            if not submit(conn):
-                dead.append(conn)
-        while busy or dead:
-            while dead:
-                bad = lose(dead.pop())
-                if bad is not None:
-                    yield bad
-            if not busy:
-                break
-            sentinel_of = {procs[c].sentinel: c for c in busy}
-            for ready in wait([*busy, *sentinel_of]):
-                conn = sentinel_of.get(ready, ready)
-                if conn not in busy:
-                    continue
-                if ready in sentinel_of and conn.poll(0):
-                    continue  # its last message is still to be read
-                if ready in sentinel_of:
-                    dead.append(conn)
-                    continue
-                try:
-                    msg = conn.recv()
-                except (EOFError, OSError):
-                    dead.append(conn)
-                    continue
-                slot = busy.pop(conn)
-                if msg[0] == "error":
-                    _, key, exc, tb = msg
-                    print(
-                        f"slot {key or slot.key} failed in a worker process:\n{tb}", file=sys.stderr
-                    )
-                    raise exc
-                if not submit(conn):
-                    dead.append(conn)
-                yield msg[1]
-            # a worker seen dead twice in one round (pipe and sentinel) is handled once
-            dead[:] = list(dict.fromkeys(c for c in dead if c in busy))
-        clean = True
-    finally:
-        for conn, proc in procs.items():
-            if clean:
-                try:
-                    conn.send(None)
-                except OSError:
-                    pass
-            else:
-                proc.terminate()
-        for conn, proc in procs.items():
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-            conn.close()
+        with contextlib.closing(
+            run_pool(functools.partial(_Worker, cfg), jobs, pool_cfg, key=lambda j: j[0].key)
+        ) as pool:
+            for result in pool:
+                if isinstance(result, Lost):
+                    result = _error_result(result.item[0], result.reason)
+                yield result
+    except ItemFailed as exc:
+        print(str(exc), file=sys.stderr)
+        if exc.exception is None:
+            raise RuntimeError(str(exc)) from None
+        raise exc.exception from None

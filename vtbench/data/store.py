@@ -319,16 +319,11 @@ def provenance() -> dict[str, Any]:
     import mujoco
 
     import vtbench
+    from vtbench.eval.provenance import git_commit
 
-    try:  # the evaluation layer owns the provenance helpers; fall back when absent
-        from vtbench.eval.provenance import git_commit
-
-        commit = git_commit()
-    except ImportError:  # pragma: no cover - depends on the evaluation layer being installed
-        commit = "unknown"
     return {
         "vtbench": vtbench.__version__,
-        "git_commit": commit,
+        "git_commit": git_commit(),
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "python": platform.python_version(),

@@ -9,13 +9,14 @@ process(2) == ray.
 Backends:
 
 - ``local``: in this process, one env at a time.
-- ``process``: N worker processes (multiprocessing, "forkserver" start method where available,
-  else "spawn"; one pipe and one item in flight per worker, so a worker that dies is known with
-  the episode it was running instead of hanging the run: :func:`evaluate` retries that episode once
-  on a fresh worker and then records it as an error, ``"error": reason``, success false, fail
-  ``"worker_error"``, counted in the tables' ``errors``); each worker builds its agent once and
-  keeps its env alive across items of the same env config; renderers are created inside the
-  worker, never pickled. A script that uses it needs the ``if __name__ == "__main__":`` guard.
+- ``process``: N worker processes of the shared pool (:mod:`vtbench.workers`: forkserver start,
+  one item in flight per worker, so a worker that dies is known with the episode it was running
+  and the end of its stderr instead of hanging the run: :func:`evaluate` retries that episode
+  once on a fresh worker and then records it as an error, ``"error": reason``, success false,
+  fail ``"worker_error"``, counted in the tables' ``errors``); each worker builds its agent once
+  and keeps its env alive across items of the same env config; renderers are created inside the
+  worker, never pickled. A script that uses it needs the ``if __name__ == "__main__":`` guard
+  (workers re-run the script); started from unguarded top-level code it raises at once.
 - ``ray``: N Ray actors doing the same; ``ray.init()`` starts a local Ray by default, or connects to
   ``ray_address``. Ray is imported only when this backend is used.
 
@@ -27,9 +28,10 @@ line flushed and fsynced; ``resume=True`` skips the item keys already recorded.
 from __future__ import annotations
 
 import collections
+import contextlib
+import functools
 import json
 import math
-import multiprocessing as mp
 import os
 import re
 import shutil
@@ -43,6 +45,7 @@ from typing import Any
 
 from vtbench.eval.protocols import WorkItem, WorkList
 from vtbench.eval.records import OUTCOME_FIELDS, RecordWriter, read_records
+from vtbench.workers import THREAD_VARS, single_thread
 
 BACKENDS = ("local", "process", "ray")
 RECORDS_FILE = "records.jsonl"
@@ -157,7 +160,7 @@ class EpisodeWorker:
         max_envs: int = 2,
         agent_obj=None,
     ):
-        _single_thread()
+        single_thread()
         import vtbench  # noqa: F401  (registers the envs in this process)
         from vtbench.agents.protocol import agent_env_kwargs
         from vtbench.agents.registry import make_agent
@@ -214,13 +217,6 @@ class EpisodeWorker:
             env.close()
 
 
-def _single_thread() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
-
-
 # -- backends --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AgentRef:
@@ -254,35 +250,6 @@ def _local(
         worker.close()
 
 
-def _process_worker(conn, ref: AgentRef, max_envs: int) -> None:
-    """A worker process: builds the agent, then runs the items the main process sends."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's: it stops us
-    try:
-        worker = EpisodeWorker(ref.name, ref.checkpoint, ref.options, max_envs)
-    except Exception:
-        conn.send(
-            ("error", None, f"the worker could not build the agent:\n{traceback.format_exc()}")
-        )
-        return
-    try:
-        while True:
-            try:
-                msg = conn.recv()
-            except EOFError:  # the main process is gone
-                return
-            if msg is None:
-                return
-            conn.send(worker.run_safe(*msg))
-    finally:
-        worker.close()
-
-
-def _start_method() -> str:
-    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-
-
 def worker_error_record(item: dict[str, Any], reason: str, attempts: int) -> dict[str, Any]:
     """The record of an episode whose worker died on every try: a failure with ``error`` set."""
     rec: dict[str, Any] = {"type": "episode", **item}
@@ -310,142 +277,54 @@ def _process(
     worker_errors: str = "raise",
     **_,
 ) -> Iterator:
-    """Own worker processes (not multiprocessing.Pool, which hangs on a worker that dies and
-    respawns a failing one forever): one pipe per worker, one item in flight per worker.
+    """The shared worker pool (:mod:`vtbench.workers`), each worker an :class:`EpisodeWorker`.
 
-    A worker that dies names the episode it was running: with ``worker_errors="raise"`` that is
-    an :class:`EvaluationError`; with ``"record"`` the episode is retried once on a fresh worker
-    and, if that one dies too, yielded as an error record (:func:`worker_error_record`)."""
-    from multiprocessing.connection import wait
+    A worker that dies names the episode it was running and the end of its stderr: with
+    ``worker_errors="raise"`` that is an :class:`EvaluationError`; with ``"record"`` the episode
+    is retried once on a fresh worker and, if that one dies too, yielded as an error record
+    (:func:`worker_error_record`)."""
+    from vtbench.workers import (
+        ItemFailed,
+        Lost,
+        PoolConfig,
+        UnguardedMainError,
+        WorkerDied,
+        run_pool,
+    )
 
-    ctx = mp.get_context(_start_method())
-    if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["vtbench", "vtbench.eval.runner"])
-    queue = collections.deque((i.to_dict(), i.key in videos) for i in _dispatch_order(items))
-    procs: list[tuple[Any, Any]] = []
-    busy: dict[Any, tuple] = {}  # connection -> the item (dict, want_video) it is running
-    tries: collections.Counter = collections.Counter()  # key -> workers that died on it
-    sentinels: dict[Any, tuple[Any, Any]] = {}
-    conn_proc: dict[Any, Any] = {}
-    clean = False
-
-    def spawn():
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_process_worker, args=(child, ref, max_envs), daemon=True)
-        proc.start()
-        child.close()
-        procs.append((proc, parent))
-        sentinels[proc.sentinel] = (proc, parent)
-        conn_proc[parent] = proc
-        return parent
-
-    def reason(conn) -> str:
-        proc = conn_proc[conn]
-        proc.join(timeout=5)
-        return (
-            f"worker process {proc.pid} died (exit code {proc.exitcode}) while running "
-            f"episode {busy[conn][0]['key']}"
-        )
-
-    def died(conn) -> EvaluationError:
-        return EvaluationError(
-            f"{reason(conn)}; if you started the process backend from a script, guard "
-            f'it with `if __name__ == "__main__":`'
-        )
-
-    def submit(conn) -> None:
-        if queue:
-            item = queue.popleft()
-            busy[conn] = item
-            try:
-                conn.send(item)
-            except OSError:
-                if worker_errors == "raise":
-                    raise died(conn) from None
-                lost.append(conn)
-
-    def replace(conn):
-        """Handles a dead worker: drops it; returns an error record or None (retry queued)."""
-        why = reason(conn)
-        item = busy.pop(conn)
-        proc = conn_proc.pop(conn)
-        sentinels.pop(proc.sentinel, None)
-        procs.remove((proc, conn))
-        conn.close()
-        key = item[0]["key"]
-        tries[key] += 1
-        out = None
-        if tries[key] <= 1:
-            print(f"warning: {why}; retrying it on a fresh worker", file=sys.stderr)
-            queue.appendleft(item)
-        else:
-            print(f"warning: {why} again; recorded as an error", file=sys.stderr)
-            out = worker_error_record(item[0], why, tries[key])
-        if queue:
-            submit(spawn())
-        return out
-
-    lost: list[Any] = []
+    cfg = PoolConfig(
+        workers=workers,
+        preload=("vtbench", "vtbench.eval.runner"),
+        on_lost=worker_errors,
+        noun="episode",
+    )
+    jobs = [(i.to_dict(), i.key in videos) for i in _dispatch_order(items)]
+    setup = functools.partial(EpisodeWorker, ref.name, ref.checkpoint, ref.options, max_envs)
     try:
-        for _ in range(max(1, min(int(workers), len(queue)))):
-            spawn()
-        for _, conn in list(procs):
-            submit(conn)
-        while busy:
-            while lost:
-                bad = replace(lost.pop())
-                if bad is not None:
-                    yield bad, None
-            if not busy:
-                break
-            waiting = list(busy) + [p.sentinel for p, c in procs if c in busy]
-            for ready in wait(waiting):
-                if ready in sentinels:
-                    _, conn = sentinels[ready]
-                    if conn in busy and not conn.poll(0):
-                        if worker_errors == "raise":
-                            raise died(conn)
-                        bad = replace(conn)
-                        if bad is not None:
-                            yield bad, None
-                    continue  # a message (or the EOF) is still to be read from its pipe
-                conn = ready
-                if conn not in busy:
-                    continue
-                try:
-                    status, a, b = conn.recv()
-                except (EOFError, OSError):
-                    if worker_errors == "raise":
-                        raise died(conn) from None
-                    bad = replace(conn)
-                    if bad is not None:
-                        yield bad, None
-                    continue
-                key = busy.pop(conn)[0]["key"]
-                if status == "error":
-                    raise EvaluationError(f"episode {a or key} failed in a worker process:\n{b}")
-                submit(conn)
-                yield a, b
-            while lost:
-                bad = replace(lost.pop())
-                if bad is not None:
-                    yield bad, None
-        clean = True
-    finally:
-        for proc, conn in procs:
-            if clean:
-                try:
-                    conn.send(None)
-                except OSError:
-                    pass
-            else:
-                proc.terminate()
-        for proc, conn in procs:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-            conn.close()
+        with contextlib.closing(run_pool(setup, jobs, cfg, key=lambda job: job[0]["key"])) as pool:
+            for result in pool:
+                if isinstance(result, Lost):
+                    item = result.item[0]
+                    yield worker_error_record(item, result.reason, result.attempts), None
+                else:
+                    yield result
+    except (WorkerDied, UnguardedMainError) as exc:
+        raise EvaluationError(str(exc)) from None
+    except ItemFailed as exc:
+        raise EvaluationError(str(exc) + _registered_hint(ref.name, exc)) from None
+
+
+def _registered_hint(name: str, exc) -> str:
+    """What to do when a worker cannot build an agent that register_agent made here."""
+    from vtbench.agents.registry import is_registered
+
+    if not (exc.setup and is_registered(name)):
+        return ""
+    return (
+        f"\nagent {name!r} was registered with register_agent in this process; a worker "
+        f"process re-imports the main script, so call register_agent at its module level "
+        f'(outside `if __name__ == "__main__":`) or install the agent as an entry point'
+    )
 
 
 def _ray(
@@ -467,12 +346,8 @@ def _ray(
         ) from exc
     started = False
     if not ray.is_initialized():
-        _single_thread()
-        env_vars = {
-            v: os.environ[v]
-            for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "MUJOCO_GL")
-            if v in os.environ
-        }
+        single_thread()
+        env_vars = {v: os.environ[v] for v in (*THREAD_VARS, "MUJOCO_GL") if v in os.environ}
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
         if ray_address:
             # Workers of an existing cluster get our thread/GL settings through the runtime env;
@@ -487,6 +362,8 @@ def _ray(
     try:
         from ray.exceptions import RayActorError
 
+        from vtbench.workers import Retries
+
         actor_cls = ray.remote(num_cpus=1)(EpisodeWorker)
 
         def new_actor():
@@ -498,7 +375,7 @@ def _ray(
             new_actor()
         queue = collections.deque(_dispatch_order(items))
         inflight: dict[Any, tuple[Any, WorkItem]] = {}
-        tries: collections.Counter = collections.Counter()
+        retries = Retries()
 
         def submit(actor):
             if queue:
@@ -517,16 +394,14 @@ def _ray(
                 why = f"Ray worker died while running episode {item.key}: {exc}"
                 if worker_errors == "raise":
                     raise EvaluationError(why) from exc
-                tries[item.key] += 1
-                if tries[item.key] <= 1:
-                    print(f"warning: {why}; retrying it on a fresh worker", file=sys.stderr)
+                attempts = retries.lost(item.key, why)
+                if attempts is None:
                     queue.appendleft(item)
                     submit(new_actor())
                     continue
-                print(f"warning: {why} again; recorded as an error", file=sys.stderr)
                 if queue:
                     submit(new_actor())
-                yield worker_error_record(item.to_dict(), why, tries[item.key]), None
+                yield worker_error_record(item.to_dict(), why, attempts), None
                 continue
             if status == "error":
                 raise EvaluationError(f"episode {a} failed in a Ray worker:\n{b}")
@@ -716,6 +591,13 @@ def evaluate(
 
     ref = AgentRef(agent, checkpoint, dict(agent_options or {}))
     agent_obj = make_agent(agent, checkpoint, **ref.options)  # fail fast on a bad name/checkpoint
+    if backend == "process":
+        from vtbench.workers import UnguardedMainError, check_main_guard
+
+        try:  # before anything is written: each worker would re-run an unguarded script
+            check_main_guard("an evaluation with the process backend")
+        except UnguardedMainError as exc:
+            raise EvaluationError(str(exc)) from None
     header = make_header(worklist, ref, agent_obj)
     header["runner"] = {"backend": backend, "workers": int(workers), "reuse_envs": reuse_envs}
     records: list[dict] = []
