@@ -78,7 +78,8 @@ def test_dying_worker_is_retried_once_then_recorded_as_an_error(tmp_path):
         "--no-progress",
     ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == 2, proc.stderr[-3000:]  # an errored episode is not a result
+    assert "1 episode(s) errored instead of running" in proc.stderr
     assert "retrying it on a fresh worker" in proc.stderr
     assert proc.stderr.count(f"while running episode {bad.key}") == 2  # the try and the retry
     lines = (out / RECORDS_FILE).read_text().splitlines()

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import signal
 import sys
-import threading
 import warnings
 from pathlib import Path
 
@@ -124,6 +122,7 @@ def cmd_evaluate(args) -> int:
     from vtbench.core.errors import UnknownNameError
     from vtbench.eval.protocols import build_work_list, get_protocol
     from vtbench.eval.runner import EvaluationError, evaluate
+    from vtbench.workers import interrupt_on_signals
 
     try:
         get_agent_factory(args.agent)  # an unknown agent fails before anything starts
@@ -146,7 +145,7 @@ def cmd_evaluate(args) -> int:
             f"x{args.workers}, out {out}",
             file=sys.stderr,
         )
-        with _interrupt_on_signals() as caught:
+        with interrupt_on_signals() as caught:
             run = _evaluate_interruptibly(caught, out, worklist, evaluate, args)
     except _Interrupted as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -160,27 +159,6 @@ class _Interrupted(Exception):
     def __init__(self, message: str, code: int):
         super().__init__(message)
         self.code = code
-
-
-@contextlib.contextmanager
-def _interrupt_on_signals():
-    """SIGTERM (and SIGINT) raise KeyboardInterrupt in the main thread while the block runs;
-    yields a list that receives the number of the signal that arrived."""
-    caught: list[int] = []
-
-    def handler(signum, frame):
-        caught.append(signum)
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            old[sig] = signal.signal(sig, handler)
-    try:
-        yield caught
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
 
 
 def _evaluate_interruptibly(caught, out, worklist, evaluate, args):
@@ -218,6 +196,8 @@ def _evaluate_interruptibly(caught, out, worklist, evaluate, args):
 
 
 def _report(args, worklist, run, out) -> int:
+    """Prints the tables; exit status 2 when any episode errored (its worker died twice)."""
+    from vtbench.eval.runner import RECORDS_FILE
     from vtbench.eval.tables import (
         cell_table,
         error_note,
@@ -242,6 +222,13 @@ def _report(args, worklist, run, out) -> int:
         )
     )
     print(f"{run.new_records} new episode(s), {state}; outputs in {out}")
+    errored = int(cells["errors"].sum())
+    if errored:
+        return _error(
+            f"{errored} episode(s) errored instead of running (see the `error` field of their "
+            f"records in {Path(out) / RECORDS_FILE}); the table's cells say how many, and their "
+            f"rates are not the agent's: fix the cause, then run again with --overwrite"
+        )
     return 0
 
 

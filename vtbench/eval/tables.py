@@ -11,7 +11,9 @@ success table gets a note line when there are any.
 
 Written as Markdown (a one-row table in the paper's layout plus a per-cell table), CSV (tidy, one
 row per cell, provenance as leading ``#`` comment lines: ``pandas.read_csv(path, comment="#")``)
-and JSON (``{"provenance": ..., "cells": [...]}``).
+and JSON (``{"provenance": ..., "cells": [...]}``). Each output carries the cell's text as the
+success table shows it (``success_text``), errored episodes counted in it: "0.00 [0.00, 0.49]
+(0/4, 4 errors)".
 """
 
 from __future__ import annotations
@@ -168,14 +170,25 @@ def _num(v, digits: int = 2) -> str:
     return f"{v:.{digits}f}"
 
 
+def _errors(row) -> int:
+    v = row.get("errors")
+    return int(v) if v is not None and pd.notna(v) else 0
+
+
 def success_text(row, intervals: bool = True) -> str:
-    """'0.80 [0.49, 0.94] (8/10)', or the cell's note when it has no episodes."""
+    """'0.80 [0.49, 0.94] (8/10)', or the cell's note when it has no episodes; a cell with
+    errored episodes says how many ('0.00 [0.00, 0.49] (0/4, 4 errors)'): they are not the
+    agent's failures."""
     if not row["n"]:
         return str(row["note"] or "–")
     text = f"{row['success_rate']:.2f}"
     if intervals:
         text += f" [{row['ci_low']:.2f}, {row['ci_high']:.2f}]"
-    return text + f" ({int(row['successes'])}/{int(row['n'])})"
+    errors = _errors(row)
+    tally = f"{int(row['successes'])}/{int(row['n'])}"
+    if errors:
+        tally += f", {errors} error{'s' if errors > 1 else ''}"
+    return f"{text} ({tally})"
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
@@ -194,17 +207,15 @@ def error_note(df: pd.DataFrame) -> str:
     """A note line on episodes recorded as errors (a worker died), or "" when there are none."""
     if "errors" not in df.columns:
         return ""
-    counts = [
-        (r["column"], int(r["errors"]) if pd.notna(r["errors"]) else 0) for _, r in df.iterrows()
-    ]
+    counts = [(r["column"], _errors(r)) for _, r in df.iterrows()]
     counts = [(c, k) for c, k in counts if k]
     if not counts:
         return ""
     total = sum(k for _, k in counts)
     cells = ", ".join(f"{c}: {k}" for c, k in counts)
     return (
-        f"Note: {total} episode(s) errored (worker died twice; counted as failures): {cells}. "
-        f"See the records with an `error` field."
+        f"Note: {total} episode(s) errored (their worker died twice): {cells}. They count in n "
+        f"but are not failures of the agent; the records' `error` field says why."
     )
 
 
@@ -309,8 +320,10 @@ def write_tables(out: Path, df: pd.DataFrame, agent: str, prov: dict[str, Any]) 
     files["table_md"].write_text("\n".join(md))
     comment = "".join(f"# {k}: {v}\n" for k, v in sorted(prov.items()) if k != "cpu_flags")
     comment += f"# cpu_flags: {prov.get('cpu_flags', '')}\n"
+    shown = df.assign(success_text=[success_text(r) for _, r in df.iterrows()])
     success_cols = [
         "column",
+        "success_text",
         "task",
         "setting",
         "n",
@@ -322,11 +335,11 @@ def write_tables(out: Path, df: pd.DataFrame, agent: str, prov: dict[str, Any]) 
         "note",
     ]
     files["table_csv"] = out / "table.csv"
-    files["table_csv"].write_text(comment + df[success_cols].to_csv(index=False))
+    files["table_csv"].write_text(comment + shown[success_cols].to_csv(index=False))
     files["table_json"] = out / "table.json"
     files["table_json"].write_text(
         json.dumps(
-            {"agent": agent, "provenance": prov, "cells": table_records(df)},
+            {"agent": agent, "provenance": prov, "cells": table_records(shown)},
             indent=1,
             sort_keys=True,
         )
