@@ -112,14 +112,17 @@ class Retries:
         self.retries = int(retries)
         self.tries: collections.Counter = collections.Counter()
 
-    def lost(self, key: str, why: str) -> int | None:
-        """Returns None to retry ``key`` on a fresh worker, else the number of workers lost."""
+    def lost(self, key: str, why: str, detail: str = "") -> int | None:
+        """Returns None to retry ``key`` on a fresh worker, else the number of workers lost;
+        prints ``why`` and what happens next, then ``detail`` (the worker's last words)."""
         self.tries[key] += 1
-        if self.tries[key] <= self.retries:
-            print(f"warning: {why}; retrying it on a fresh worker", file=sys.stderr)
-            return None
-        print(f"warning: {why} again; recorded as an error", file=sys.stderr)
-        return self.tries[key]
+        retry = self.tries[key] <= self.retries
+        if retry:
+            what = "retrying it on a fresh worker"
+        else:
+            what = ("again; " if self.tries[key] > 1 else "") + "recorded as an error"
+        print(f"warning: {why}; {what}" + (f"\n{detail}" if detail else ""), file=sys.stderr)
+        return None if retry else self.tries[key]
 
 
 # -- the main-script guard -------------------------------------------------------------------------
@@ -182,7 +185,7 @@ def _stderr_to(log: str) -> None:
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
     os.dup2(fd, 2)
     os.close(fd)
-    sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)  # noqa: SIM115
+    sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)
     faulthandler.enable(file=sys.stderr)  # a segfault leaves its stack in the log
 
 
@@ -291,17 +294,17 @@ def run_pool(
         tail = _tail(log)
         why = (
             f"worker process {proc.pid} died (exit code {proc.exitcode}) while running "
-            f"{cfg.noun} {key(item)}; "
-            + (f"the end of its stderr:\n{tail}" if tail else "it wrote nothing to stderr")
+            f"{cfg.noun} {key(item)}"
         )
+        said = f"the end of its stderr:\n{tail}" if tail else "it wrote nothing to stderr"
         if cfg.on_lost == "raise":
-            raise WorkerDied(why)
-        attempts = retries.lost(key(item), why)
+            raise WorkerDied(f"{why}; {said}")
+        attempts = retries.lost(key(item), why, said)
         out = None
         if attempts is None:
             queue.appendleft(item)
         else:
-            out = Lost(item, why, attempts)
+            out = Lost(item, f"{why}; {said}", attempts)
         if queue:
             submit(spawn())
         return out

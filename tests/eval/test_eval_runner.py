@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 import warnings
 
@@ -236,3 +237,28 @@ def test_a_dying_worker_is_an_error_not_a_hang(short_worklist, tmp_path, monkeyp
         rf"{item.key}",
     ):
         list(run_items([item], "fake_crash", "process", workers=1))
+
+
+def test_an_unguarded_script_fails_at_once_saying_what_to_do(tmp_path):
+    """A new user's script: an agent registered at module level, evaluate with the process
+    backend and no main guard. Each worker would re-run the script; it must fail before any
+    worker starts or any file is written."""
+    script = tmp_path / "my_eval.py"
+    script.write_text(
+        "from vtbench.agents.builtin import RandomAgent\n"
+        "from vtbench.agents.registry import register_agent\n"
+        "from vtbench.eval.protocols import build_work_list\n"
+        "from vtbench.eval.runner import evaluate\n"
+        "\n"
+        "register_agent('my_random', RandomAgent)\n"
+        "wl = build_work_list('quick', tasks='probe', overrides={'max_episode_steps': 5})\n"
+        "evaluate(wl, 'my_random', backend='process', workers=2, out_dir='run')\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 1
+    assert "EvaluationError" in proc.stderr and "my_eval.py" in proc.stderr
+    assert "(line 8)" in proc.stderr and 'if __name__ == "__main__":' in proc.stderr
+    assert "register_agent calls stay at module level" in proc.stderr
+    assert not (tmp_path / "run").exists()  # nothing was written, no worker started

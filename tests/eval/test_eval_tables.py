@@ -120,6 +120,24 @@ def test_markdown_csv_json(cells, tmp_path):
     assert list(back["successes"]) == list(cells["successes"])
 
 
+def test_a_cell_with_errored_episodes_says_so_in_every_output(tmp_path):
+    recs = [record("wipe", "O", i, False, fail="worker_error", error="died") for i in range(4)]
+    recs += [record("wipe", "P", i, i < 3) for i in range(4)]
+    df = tables.cell_table(recs, [("wipe", "O"), ("wipe", "P")])
+    files = tables.write_tables(tmp_path, df, "expert", {"git_commit": "abc"})
+    errored, clean = "0.00 [0.00, 0.49] (0/4, 4 errors)", "0.75 [0.30, 0.95] (3/4)"
+    md = files["table_md"].read_text()
+    assert f"| {errored} | {clean} |" in md  # the paper-layout row
+    assert "4 episode(s) errored" in md and "not failures of the agent" in md
+    csv = pd.read_csv(files["table_csv"], comment="#").set_index("column")
+    assert csv.loc["Wipe O", "success_text"] == errored and csv.loc["Wipe O", "errors"] == 4
+    assert csv.loc["Wipe P", "success_text"] == clean
+    cell = {c["column"]: c for c in json.loads(files["table_json"].read_text())["cells"]}
+    assert cell["Wipe O"]["success_text"] == errored and cell["Wipe O"]["errors"] == 4
+    one = tables.cell_table(recs[:1] + recs[4:5], [("wipe", "O")])
+    assert tables.success_text(one.iloc[0], intervals=False) == "0.00 (0/1, 1 error)"
+
+
 def test_figure(cells, tmp_path):
     other = cells.copy()
     other["successes"] = [5, 0, 1, 0]

@@ -26,6 +26,7 @@ def _crash_agent_package(root, crash_seed: int) -> dict:
         textwrap.dedent(
             f"""
             import os
+            import sys
 
             import numpy as np
 
@@ -35,6 +36,7 @@ def _crash_agent_package(root, crash_seed: int) -> dict:
 
                 def reset(self, spec, seed):
                     if int(seed) == {int(crash_seed)}:
+                        print(f"fault_crash: seed {{seed}} brings the worker down", file=sys.stderr)
                         os._exit(1)
 
                 def act(self, obs):
@@ -91,6 +93,7 @@ def test_dying_worker_is_retried_once_then_recorded_as_an_error(tmp_path):
     (rec,) = errored
     assert rec["success"] is False and rec["fail"] == WORKER_ERROR and rec["attempts"] == 2
     assert "died (exit code 1)" in rec["error"]
+    assert f"fault_crash: seed {bad.seed} brings the worker down" in rec["error"]  # its stderr
     assert all(r["fail"] != WORKER_ERROR and r["steps"] == 10 for r in records if r is not rec)
     cells = json.loads((out / "table.json").read_text())["cells"]
     by_cell = {(c["task"], c["setting"]): c for c in cells}
