@@ -13,7 +13,7 @@ import pytest
 
 from vtbench.core.registry import get_task
 from vtbench.data import collect as C
-from vtbench.data import store
+from vtbench.data import episode_file, store, verify
 from vtbench.eval.protocols import is_evaluation_seed
 
 
@@ -103,16 +103,16 @@ def test_recovery_labels(probe_dataset):
     assert band["load_mm"][0] < band["load_mm"][1] and band["episodes"] == 2
     perturbed = [e for e in store.load_index(probe_dataset) if e["perturbed"]]
     assert len(perturbed) == 1
-    ep = store.load_episode(probe_dataset / perturbed[0]["file"])
+    ep = episode_file.load_episode(probe_dataset / perturbed[0]["file"])
     n = ep.n_steps
-    for name in store.LABEL_STREAMS:
+    for name in episode_file.LABEL_STREAMS:
         assert ep.labels[name].shape == (n + 1,)
     (applied,) = ep.attrs["perturbations_applied"]
     rec = np.flatnonzero(ep.labels["recovery"])
     assert rec.size >= 6 and rec[0] == applied["step"] + 1  # from the perturbation on
     assert np.all(np.diff(rec) == 1)  # one contiguous segment
     assert ep.label_attrs["band"] == band
-    normal = store.load_episode(probe_dataset / "episodes/box/xarm7/00000.h5")
+    normal = episode_file.load_episode(probe_dataset / "episodes/box/xarm7/00000.h5")
     assert normal.labels["recovery"].sum() == 0
     # Relabelling with the same band leaves the files alone.
     from vtbench.data.labels import label_dataset
@@ -176,7 +176,7 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
         time.sleep(0.05)
     partial = _slot_files(out)
     assert 1 <= len(partial) < 2 * per_object, "the kill should land mid-collection"
-    first = {f: store.sha256_file(out / f) for f in partial}
+    first = {f: episode_file.sha256_file(out / f) for f in partial}
     resume = C.CollectConfig(
         task="probe",
         out=str(out),
@@ -195,12 +195,12 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
     ]
     assert files == expected  # nothing lost, nothing duplicated
     assert summary.already_done == len(partial) and summary.new == 2 * per_object - len(partial)
-    assert all(store.sha256_file(out / f) == h for f, h in first.items())  # untouched
+    assert all(episode_file.sha256_file(out / f) == h for f, h in first.items())  # untouched
     index = store.load_index(out)
     raw = [line for line in (out / store.INDEX_NAME).read_text().splitlines() if line]
     assert [e["file"] for e in index] == expected and len(raw) == 2 * per_object
     assert not store.temp_files(out)
-    assert store.verify_dataset(out).passed
+    assert verify.verify_dataset(out).passed
     # Running again does nothing.
     again = C.collect(resume)
     assert again.new == 0 and again.already_done == 2 * per_object
@@ -208,7 +208,7 @@ def test_resume_after_killed_collection_no_duplicates_no_losses(tmp_path):
 
 def test_failed_attempts_are_replaced_deterministically_and_kept_on_request(probe_dataset):
     for e in store.load_index(probe_dataset):
-        attrs = store.read_attrs(probe_dataset / e["file"])
+        attrs = episode_file.read_attrs(probe_dataset / e["file"])
         slot = next(
             s
             for s in C.plan_slots(get_task("probe"), ("box",), 3, "xarm7", 0.34)
@@ -251,7 +251,7 @@ def test_collect_cli_both_embodiments_keep_failures(tmp_path, capsys):
     fails = [e for e in store.load_index(out) if e["kind"] == "failure"]
     for e in fails:
         assert not e["success"] and e["file"].startswith("failures/cylinder/")
-    assert store.verify_dataset(out).passed
+    assert verify.verify_dataset(out).passed
 
 
 def test_resume_with_other_settings_is_refused(dataset_copy):

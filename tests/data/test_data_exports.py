@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from vtbench.cli import main as cli
-from vtbench.data import store
+from vtbench.data import episode_file, store
 
 
 def test_minari_export_loads(probe_dataset, tmp_path):
@@ -18,7 +18,7 @@ def test_minari_export_loads(probe_dataset, tmp_path):
     out = tmp_path / "minari"
     assert cli(["data", "export", str(probe_dataset), "--format", "minari", "--out", str(out)]) == 0
     ds = load_minari(out, "vtbench/probe-expert-v0")
-    eps = [store.load_episode(p) for p in store.episode_files(probe_dataset)]
+    eps = [episode_file.load_episode(p) for p in store.episode_files(probe_dataset)]
     assert ds.total_episodes == 3 and ds.total_steps == sum(e.n_steps for e in eps)
     for m, e in zip(ds.iterate_episodes(), eps, strict=True):
         n = e.n_steps
@@ -42,7 +42,7 @@ def test_lerobot_export_is_well_formed(probe_dataset, tmp_path):
     )
     info = json.loads((out / "meta/info.json").read_text())
     assert info["codebase_version"] == "v3.0" and info["fps"] == 15
-    eps = [store.load_episode(p) for p in store.episode_files(probe_dataset)]
+    eps = [episode_file.load_episode(p) for p in store.episode_files(probe_dataset)]
     frames = [len(range(0, e.n_steps, 4)) for e in eps]
     assert info["total_episodes"] == 3 and info["total_frames"] == sum(frames)
     feats = info["features"]

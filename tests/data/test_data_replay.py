@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 
 from vtbench.cli import main as cli
-from vtbench.data import store
+from vtbench.data import episode_file, store, verify
 from vtbench.data.replay import replay_dataset, replay_perturbations
 
 
@@ -61,10 +61,10 @@ def test_rerender_with_another_sensor_and_camera(probe_dataset, tmp_path):
         )
         == 0
     )
-    assert store.verify_dataset(out).passed
+    assert verify.verify_dataset(out).passed
     for src_path in store.episode_files(probe_dataset):
         rel = src_path.relative_to(probe_dataset)
-        src, new = store.load_episode(src_path), store.load_episode(out / rel)
+        src, new = episode_file.load_episode(src_path), episode_file.load_episode(out / rel)
         n = src.n_steps
         assert new.n_steps == n
         assert new.attrs["sensor_spec"]["name"] == "gelsight_mini"
@@ -72,7 +72,7 @@ def test_rerender_with_another_sensor_and_camera(probe_dataset, tmp_path):
         # 25 Hz on the 60 Hz control grid: fields two or three steps apart, 25 a second.
         steps = new.streams["tactile_left"].step
         assert set(np.diff(steps).tolist()) <= {2, 3}
-        assert len(steps) == store.expected_publications(n, 1 / 60, 25.0)
+        assert len(steps) == verify.expected_publications(n, 1 / 60, 25.0)
         assert new.streams["rgb_wrist"].data.shape[1:] == (48, 48, 3)
         assert len(new.streams["rgb_wrist"]) == len(src.streams["rgb_wrist"])
         assert np.array_equal(new.streams["action"].data, src.streams["action"].data)

@@ -11,22 +11,22 @@ import numpy as np
 import pytest
 
 from vtbench.cli import main as cli
-from vtbench.data import store
+from vtbench.data import episode_file, store, verify
 
 CRASH_SCRIPT = textwrap.dedent(
     """
     import os, sys
     import numpy as np
-    from vtbench.data import store
+    from vtbench.data import episode_file
 
     def crash(f, episode):  # dies with the temporary file half written
         f.create_group("streams").create_dataset("proprio", data=np.zeros((1000, 10)))
         f.flush()
         os._exit(3)
 
-    store._write_into = crash
-    ep = store.Episode({"format": store.FORMAT}, {}, np.zeros((2, 4)))
-    store.write_episode(sys.argv[1], ep)
+    episode_file._write_into = crash
+    ep = episode_file.Episode({"format": episode_file.FORMAT}, {}, np.zeros((2, 4)))
+    episode_file.write_episode(sys.argv[1], ep)
     """
 )
 
@@ -40,7 +40,7 @@ def test_crash_mid_episode_leaves_dataset_readable(dataset_copy):
     assert len(temps) == 1 and temps[0].name.startswith("00003.h5.tmp-")
     assert not target.exists()  # never renamed: the episode does not exist
     assert {p.name for p in store.episode_files(dataset_copy)} == before
-    report = store.verify_dataset(dataset_copy)
+    report = verify.verify_dataset(dataset_copy)
     assert report.passed, list(report.lines())
     assert report.checked == 3 and len(report.ignored_temp) == 1
     assert len(store.rebuild_index(dataset_copy)) == 3
@@ -55,9 +55,9 @@ def test_write_failure_removes_temp_file(tmp_path, monkeypatch):
     def boom(f, episode):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(store, "_write_into", boom)
+    monkeypatch.setattr(episode_file, "_write_into", boom)
     with pytest.raises(RuntimeError):
-        store.write_episode(tmp_path / "e.h5", store.Episode({}, {}))
+        episode_file.write_episode(tmp_path / "e.h5", episode_file.Episode({}, {}))
     assert list(tmp_path.iterdir()) == []
 
 
@@ -72,12 +72,12 @@ def test_verify_names_truncated_and_corrupted_files(dataset_copy, capsys):
         chunk = fh.read(64)
         fh.seek(corrupted.stat().st_size // 2)
         fh.write(bytes(b ^ 0xFF for b in chunk))
-    report = store.verify_dataset(dataset_copy)
+    report = verify.verify_dataset(dataset_copy)
     rel = lambda p: p.relative_to(dataset_copy).as_posix()  # noqa: E731
     assert set(report.problems) == {rel(truncated), rel(corrupted)}
     assert rel(good) in report.ok
     # Even without the index's checksums the HDF5 chunk checksums catch the flipped bytes.
-    assert set(store.verify_dataset(dataset_copy, checksums=False).problems) == {
+    assert set(verify.verify_dataset(dataset_copy, checksums=False).problems) == {
         rel(truncated),
         rel(corrupted),
     }
@@ -99,7 +99,7 @@ def test_verify_reports_missing_stream_and_length_mismatch(dataset_copy):
         ts = f["streams/proprio/timestamps"][()]
         del f["streams/proprio/timestamps"]
         f["streams/proprio"].create_dataset("timestamps", data=ts[:-3])
-    probs = store.verify_episode(path)
+    probs = verify.verify_episode(path)
     assert any("missing stream 'action'" in p for p in probs)
     assert any("'proprio': lengths differ" in p for p in probs)
 
@@ -110,7 +110,7 @@ def test_index_is_rebuilt_from_files(dataset_copy):
     assert [e["file"] for e in entries] == [
         p.relative_to(dataset_copy).as_posix() for p in store.episode_files(dataset_copy)
     ]
-    assert all(e["sha256"] == store.sha256_file(dataset_copy / e["file"]) for e in entries)
+    assert all(e["sha256"] == episode_file.sha256_file(dataset_copy / e["file"]) for e in entries)
     assert cli(["data", "index", str(dataset_copy)]) == 0
     # A torn last line (a crash during an append) is tolerated.
     with open(dataset_copy / store.INDEX_NAME, "a") as fh:
@@ -119,7 +119,7 @@ def test_index_is_rebuilt_from_files(dataset_copy):
 
 
 def test_multi_rate_layout_and_metadata(probe_dataset):
-    ep = store.load_episode(store.episode_files(probe_dataset)[0])
+    ep = episode_file.load_episode(store.episode_files(probe_dataset)[0])
     n = ep.n_steps
     a = ep.attrs
     assert a["env_id"] == "VT-Probe-v0" and a["env_version"] == 0 and a["task"] == "probe"
@@ -158,6 +158,6 @@ def test_no_image_at_control_rate(probe_dataset):
 def test_tmp_names_are_ignored_by_readers(tmp_path):
     ep_dir = tmp_path / store.EPISODES_DIR
     ep_dir.mkdir()
-    (ep_dir / f"a.h5{store.TMP_MARK}{os.getpid()}-00").write_bytes(b"partial")
+    (ep_dir / f"a.h5{episode_file.TMP_MARK}{os.getpid()}-00").write_bytes(b"partial")
     assert store.episode_files(tmp_path) == []
-    assert store.verify_dataset(tmp_path).passed
+    assert verify.verify_dataset(tmp_path).passed

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from vtbench.data import store
+from vtbench.data import episode_file, store
 from vtbench.data import torch_dataset as T
 
 
 def test_window_shapes_and_rates(probe_dataset):
     ds = T.WindowDataset(probe_dataset, split=None, normalize=False)
-    eps = [store.load_episode(p) for p in ds.files]
+    eps = [episode_file.load_episode(p) for p in ds.files]
     assert len(ds) == sum(len(range(0, e.n_steps, 4)) for e in eps)
     idx = next(i for i, (e, t) in enumerate(ds.samples) if t == 40)
     s = ds[idx]

@@ -8,7 +8,7 @@ import sys
 import time
 
 from vtbench.data import collect as C
-from vtbench.data import store
+from vtbench.data import store, verify
 
 SMALL = dict(
     task="probe",
@@ -115,7 +115,7 @@ def test_sigterm_stops_collection_cleanly_and_rerun_completes(tmp_path):
     assert 1 <= len(partial) < 4
     assert not store.temp_files(out)  # no partial episode file
     assert not (out / C.LOCK_NAME).exists()
-    assert store.verify_dataset(out).passed  # every file on disk is a whole episode
+    assert verify.verify_dataset(out).passed  # every file on disk is a whole episode
     summary = C.collect(C.CollectConfig(out=str(out), **SMALL))
     assert summary.already_done == len(partial) and summary.new == 4 - len(partial)
     assert _slot_files(out) == EXPECTED

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vtbench.data.store import expected_publications
+from vtbench.data.verify import expected_publications
 from vtbench.sensors.specs import SENSORS
 
 

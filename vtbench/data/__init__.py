@@ -2,7 +2,10 @@
 
 | module | what |
 | --- | --- |
-| ``store`` | the native multi-rate episode store (HDF5, one file per episode, atomic writes), the index, ``verify_dataset`` |
+| ``episode_file`` | the native multi-rate episode file format (HDF5, one file per episode, atomic writes): write, read |
+| ``recorder`` | ``EpisodeRecorder``: an episode from a live env, every stream at its own rate |
+| ``store`` | the dataset folder: episode files, the index, ``dataset.json`` |
+| ``verify`` | ``verify_dataset``: structure, rates and checksums of every episode file |
 | ``collect`` | expert collection: slots, seeds (disjoint from evaluation seeds), perturbed recovery episodes, workers, resume |
 | ``labels`` | tactile valid bands per task and the ``out_of_band`` / ``recovery`` label streams (RLTC data) |
 | ``replay`` | anchored re-simulation from the stored states: re-render with another sensor / camera, ``--check`` |

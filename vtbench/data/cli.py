@@ -196,7 +196,7 @@ def cmd_collect(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from vtbench.data.store import verify_dataset
+    from vtbench.data.verify import verify_dataset
 
     report = verify_dataset(args.dir, full=not args.quick, checksums=not args.no_checksums)
     for line in report.lines():

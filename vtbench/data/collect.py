@@ -9,10 +9,10 @@ the same slot, deterministically (independent of workers and of interruptions). 
 also stores the failed attempts under ``failures/`` (they never fill a slot).
 
 Files: ``episodes/<object>/<embodiment>/<index>.h5`` (one per slot, written atomically, see
-``vtbench.data.store``), ``failures/<object>/<embodiment>/<index>_a<attempt>.h5``, ``index.jsonl``,
-``dataset.json`` (collection settings, tactile bands). Resuming = running the same command again: the
-index is rebuilt from the files, finished slots are skipped, and a slot interrupted mid-episode is
-re-run from its first attempt (its temporary file is removed), so nothing is duplicated or lost.
+``vtbench.data.episode_file``), ``failures/<object>/<embodiment>/<index>_a<attempt>.h5``,
+``index.jsonl``, ``dataset.json`` (collection settings, tactile bands). Resuming = running the
+same command again: the index is rebuilt from the files, finished slots are skipped, and a slot
+interrupted mid-episode is re-run from its first attempt (its temporary file is removed), so nothing is duplicated or lost.
 
 Seeds: ``seed_base + sha256("vtbench-collect/v1/<env>/<object>/<embodiment>/<index>/<attempt>") mod
 10**8``, i.e. in [0, 10**8) by default. Every seed is checked before any work starts against the
@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.data import store
+from vtbench.data import episode_file, recorder, store
 from vtbench.eval.protocols import (
     P_DISTANCE_M,
     P_DURATION_S,
@@ -166,12 +166,12 @@ class Slot:
 
     @property
     def relpath(self) -> str:
-        return f"{store.EPISODES_DIR}/{self.object}/{self.embodiment}/{self.index:05d}{store.EPISODE_SUFFIX}"
+        return f"{store.EPISODES_DIR}/{self.object}/{self.embodiment}/{self.index:05d}{episode_file.EPISODE_SUFFIX}"
 
     def failure_relpath(self, attempt: int) -> str:
         return (
             f"{store.FAILURES_DIR}/{self.object}/{self.embodiment}/"
-            f"{self.index:05d}_a{attempt:03d}{store.EPISODE_SUFFIX}"
+            f"{self.index:05d}_a{attempt:03d}{episode_file.EPISODE_SUFFIX}"
         )
 
     def seed(self, attempt: int, seed_base: int = 0) -> int:
@@ -301,7 +301,7 @@ def run_expert_episode(env, seed: int, perturbations: list[dict], attrs: dict[st
     """Runs the task's scripted expert for one episode and returns the recorded Episode."""
     from vtbench.agents.protocol import episode_spec
 
-    rec = store.EpisodeRecorder(env, attrs)
+    rec = recorder.EpisodeRecorder(env, attrs)
     obs, info = env.reset(seed=int(seed), options={"perturbations": perturbations})
     expert = env.unwrapped.task.expert()
     expert.reset(episode_spec(env), int(seed))
@@ -372,11 +372,11 @@ class _Worker:
                     "recovery_kind": slot.perturb,
                 },
             }
-            attrs = store.base_attrs(env, **attrs)
+            attrs = recorder.base_attrs(env, **attrs)
             episode = run_expert_episode(env, seed, perts, attrs)
             steps += episode.n_steps
             if episode.outcome["success"]:
-                path = store.write_episode(self.root / slot.relpath, episode)
+                path = episode_file.write_episode(self.root / slot.relpath, episode)
                 written.append(store.index_entry(self.root, path, episode.attrs))
                 return {
                     "slot": slot.key,
@@ -387,7 +387,9 @@ class _Worker:
                     "seconds": time.perf_counter() - t0,
                 }
             if cfg.keep_failures:
-                path = store.write_episode(self.root / slot.failure_relpath(attempt), episode)
+                path = episode_file.write_episode(
+                    self.root / slot.failure_relpath(attempt), episode
+                )
                 written.append(store.index_entry(self.root, path, episode.attrs))
         return {
             "slot": slot.key,
@@ -451,7 +453,7 @@ def _pid_alive(pid: int) -> bool:
 def temp_file_pid(path: Path) -> int:
     """The pid in a temporary episode file's name (``<name>.tmp-<pid>-<token>``); 0 if none."""
     try:
-        return int(path.name.split(store.TMP_MARK, 1)[1].split("-", 1)[0])
+        return int(path.name.split(episode_file.TMP_MARK, 1)[1].split("-", 1)[0])
     except (IndexError, ValueError):
         return 0
 
@@ -495,7 +497,7 @@ def done_slots(entries: list[dict[str, Any]]) -> set[str]:
             f = e["file"]
             parts = f.split("/")
             if len(parts) == 4 and parts[0] == store.EPISODES_DIR:
-                out.add(f"{parts[1]}/{parts[2]}/{parts[3][: -len(store.EPISODE_SUFFIX)]}")
+                out.add(f"{parts[1]}/{parts[2]}/{parts[3][: -len(episode_file.EPISODE_SUFFIX)]}")
     return out
 
 

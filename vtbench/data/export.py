@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.data import store
+from vtbench.data import episode_file, store
 
 LEROBOT_FPS = 15
 TACTILE_WINDOW = 4
@@ -69,7 +69,7 @@ def _minari_path(path: Path):
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def _per_step(ep: store.Episode, name: str) -> np.ndarray:
+def _per_step(ep: episode_file.Episode, name: str) -> np.ndarray:
     s = ep.streams[name]
     return s.at(np.arange(ep.n_steps + 1))
 
@@ -91,7 +91,7 @@ def export_minari(
 
     root, out = Path(root), Path(out)
     files = _episodes(root, failures)
-    first = store.load_episode(files[0], state=False, labels=False)
+    first = episode_file.load_episode(files[0], state=False, labels=False)
     task = first.attrs["task"]
     dataset_id = dataset_id or f"vtbench/{task}-expert-v0"
     env = make_env(first.attrs["env_id"], first.attrs["env_kwargs"])
@@ -102,14 +102,14 @@ def export_minari(
         if k in full.spaces and k in first.streams
     ]
     if images:
-        keys += [k for k in store.IMAGE_STREAMS if k in full.spaces and k in first.streams]
+        keys += [k for k in episode_file.IMAGE_STREAMS if k in full.spaces and k in first.streams]
     obs_space = spaces.Dict({k: full.spaces[k] for k in keys})
     env_spec = env.spec
     env.close()
 
     buffers = []
     for i, path in enumerate(files):
-        ep = store.load_episode(path, state=False)
+        ep = episode_file.load_episode(path, state=False)
         n = ep.n_steps
         obs = {k: _per_step(ep, k) for k in keys}
         for k in ("tactile_left", "tactile_right"):
@@ -249,7 +249,7 @@ def export_lerobot(
             raise FileExistsError(f"{out} is not empty; pass overwrite=True (--overwrite)")
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
-    first = store.read_attrs(files[0])
+    first = episode_file.read_attrs(files[0])
     every = round(float(first["control_hz"]) / fps)
     if every != int(first["camera_every"]):
         raise ValueError(
@@ -300,7 +300,7 @@ def export_lerobot(
                 writer = None
             file_index += 1
             video_t = 0.0
-        ep = store.load_episode(path, state=False)
+        ep = episode_file.load_episode(path, state=False)
         n = ep.n_steps
         steps = np.arange(0, n, every)  # frames that have an action
         nf = len(steps)
@@ -443,6 +443,6 @@ def export_lerobot(
             "action": "the 60 Hz action at control step 4j (vtbench.agents.runtime chunk entries)",
         },
     }
-    store.write_json_atomic(out / "meta" / "info.json", info)
-    store.write_json_atomic(out / "meta" / "stats.json", stats)
+    episode_file.write_json_atomic(out / "meta" / "info.json", info)
+    episode_file.write_json_atomic(out / "meta" / "stats.json", stats)
     return out

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.data import store
+from vtbench.data import episode_file, store
 
 NOISE_FLOOR_MM = 0.03  # the floor vtbench.agents.scripted.normal_load uses
 DEFAULT_PERCENTILES = (2.5, 97.5)
@@ -57,7 +57,7 @@ def field_shear(fields: np.ndarray) -> np.ndarray:
     return np.sqrt((mean_xy**2).sum(axis=-1))
 
 
-def step_statistics(ep: store.Episode) -> tuple[np.ndarray, np.ndarray]:
+def step_statistics(ep: episode_file.Episode) -> tuple[np.ndarray, np.ndarray]:
     """Per control step (0..n) tactile load and shear, fields held between publications."""
     steps = np.arange(ep.n_steps + 1)
     left, right = ep.streams["tactile_left"], ep.streams["tactile_right"]
@@ -99,7 +99,9 @@ def in_band(load, shear, contact, band) -> np.ndarray:
     return (contact > 0) & (load >= lo) & (load <= hi) & (shear <= band["shear_max_mm"])
 
 
-def compute_labels(ep: store.Episode, band: dict[str, Any], settle_steps: int = SETTLE_STEPS):
+def compute_labels(
+    ep: episode_file.Episode, band: dict[str, Any], settle_steps: int = SETTLE_STEPS
+):
     """(labels dict of 60 Hz arrays, segments) of one episode under ``band``."""
     n = ep.n_steps
     load, shear = step_statistics(ep)
@@ -154,7 +156,7 @@ def estimate_bands(root: str | Path, percentiles=DEFAULT_PERCENTILES) -> dict[st
     for e in store.load_index(root):
         if not _normal(e):
             continue
-        ep = store.load_episode(
+        ep = episode_file.load_episode(
             root / e["file"],
             streams=("tactile_left", "tactile_right", "contact"),
             state=False,
@@ -198,15 +200,17 @@ def label_dataset(
     changed: list[Path] = []
     for e in store.load_index(root):
         path = root / e["file"]
-        attrs = store.read_attrs(path)
+        attrs = episode_file.read_attrs(path)
         key = band_key(attrs["task"], attrs["sensor_spec"]["name"])
         band = bands.get(key)
         if band is None:
             summary["no_band"] += 1
             continue
         h = band_hash(band)
-        ep = store.load_episode(path)
-        if ep.label_attrs.get("band_hash") == h and set(store.LABEL_STREAMS) <= set(ep.labels):
+        ep = episode_file.load_episode(path)
+        if ep.label_attrs.get("band_hash") == h and set(episode_file.LABEL_STREAMS) <= set(
+            ep.labels
+        ):
             summary["unchanged"] += 1
             labels = ep.labels
         else:
@@ -219,7 +223,7 @@ def label_dataset(
                 "settle_steps": settle_steps,
                 "segments": json.dumps(segments),
             }
-            store.write_episode(path, ep)
+            episode_file.write_episode(path, ep)
             summary["labelled"] += 1
             changed.append(path)
         summary["recovery_steps"] += int(labels["recovery"].sum())

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.data import store
+from vtbench.data import episode_file, recorder, store
 from vtbench.data.collect import make_env
 
 # Keys a perturbation's begin() resolves at runtime, and the trigger keys the replay replaces.
@@ -164,11 +164,13 @@ class Replayer:
             env.close()
         self.envs.clear()
 
-    def replay(self, path: str | Path, check: bool = False) -> tuple[store.Episode, ReplayReport]:
+    def replay(
+        self, path: str | Path, check: bool = False
+    ) -> tuple[episode_file.Episode, ReplayReport]:
         import mujoco
 
         path = Path(path)
-        src = store.load_episode(path, labels=False)
+        src = episode_file.load_episode(path, labels=False)
         attrs = src.attrs
         kwargs = {**attrs["env_kwargs"], **self.overrides}
         env = self.env(attrs["env_id"], kwargs)
@@ -184,7 +186,7 @@ class Replayer:
         perts = replay_perturbations(
             attrs.get("perturbations_requested", []), attrs.get("perturbations_applied", [])
         )
-        new_attrs = store.base_attrs(
+        new_attrs = recorder.base_attrs(
             env,
             **{
                 k: attrs[k]
@@ -206,12 +208,12 @@ class Replayer:
         if self.overrides:
             new_attrs["replayed_from"] = {
                 "file": str(path),
-                "sha256": store.sha256_file(path),
+                "sha256": episode_file.sha256_file(path),
                 "overrides": self.overrides,
                 "source_outcome": attrs.get("outcome"),
                 "source_sensor": attrs.get("sensor_spec", {}).get("name"),
             }
-        rec = store.EpisodeRecorder(env, new_attrs)
+        rec = recorder.EpisodeRecorder(env, new_attrs)
         obs, info = base.reset(seed=int(attrs["seed"]), options={"perturbations": perts})
         states = src.state
         report = ReplayReport(path.name, states_required="replayed_from" not in attrs)
@@ -283,7 +285,7 @@ def _job(args):
     new, report = _REPLAYER.replay(Path(src_root) / rel, check=check)
     entry = None
     if out_root is not None:
-        out = store.write_episode(Path(out_root) / rel, new)
+        out = episode_file.write_episode(Path(out_root) / rel, new)
         entry = store.index_entry(out_root, out, new.attrs)
     return rel, report, entry
 

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.data import store
+from vtbench.data import episode_file, store
 
 PAPER_CONTACT_RATIO = {"adjust": 0.67, "wipe": 0.49, "peel": 0.41, "cut": 0.27}
 PRECISION_TASKS = ("assembly", "grasp", "adjust")
@@ -124,7 +124,7 @@ def compute_statistics(paths, windows_per_episode: int = 8, seed: int = 0) -> di
         raise ValueError(f"no dataset (a folder with {store.EPISODES_DIR}/) under {list(paths)}")
     for root in roots:
         for path in store.episode_files(root):
-            with store.EpisodeFile(path) as ef:
+            with episode_file.EpisodeFile(path) as ef:
                 attrs = ef.attrs
                 if not attrs.get("outcome", {}).get("success", False):
                     continue

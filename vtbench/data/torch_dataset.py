@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from vtbench.data import store
+from vtbench.data import episode_file, store
 
 STATS_NAME = "norm_stats.json"
 STATS_VERSION = 1
@@ -92,7 +92,7 @@ def compute_stats(
     sqs: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
     for path in files:
-        with store.EpisodeFile(path) as ef:
+        with episode_file.EpisodeFile(path) as ef:
             for key in ("action", proprio_key):
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
@@ -137,7 +137,7 @@ def load_or_compute_stats(
             return data["stats"], "loaded"
         warnings.warn(f"{path} was computed from other episode files; recomputing it", stacklevel=3)
     stats = compute_stats(train, tactile_keys)
-    store.write_json_atomic(
+    episode_file.write_json_atomic(
         path,
         {
             "version": STATS_VERSION,
@@ -226,7 +226,7 @@ class WindowDataset(Dataset):
             "proprio": proprio_samples,
             "action": action_chunk,
         }
-        first = store.read_attrs(self.files[0])
+        first = episode_file.read_attrs(self.files[0])
         self.control_hz = float(first["control_hz"])
         self.camera_every = int(first["camera_every"])
         self.strides = {
@@ -238,7 +238,7 @@ class WindowDataset(Dataset):
         self.samples: list[tuple[int, int]] = []
         self.lengths = []
         for i, path in enumerate(self.files):
-            attrs = first if i == 0 else store.read_attrs(path)
+            attrs = first if i == 0 else episode_file.read_attrs(path)
             n = int(attrs["n_steps"])
             if int(attrs["camera_every"]) != self.camera_every:
                 raise ValueError(f"{path}: camera period differs from the first episode's")
@@ -252,7 +252,7 @@ class WindowDataset(Dataset):
                 self.root, test_fraction, stats_path, self.tactile_keys
             )
             self.normalizer = Normalizer(self.stats)
-        self._open: dict[int, store.EpisodeFile] = {}
+        self._open: dict[int, episode_file.EpisodeFile] = {}
         self._pid = os.getpid()
 
     def __len__(self) -> int:
@@ -263,7 +263,7 @@ class WindowDataset(Dataset):
         d["_open"] = {}
         return d
 
-    def _file(self, i: int) -> store.EpisodeFile:
+    def _file(self, i: int) -> episode_file.EpisodeFile:
         if os.getpid() != self._pid:
             # A forked DataLoader worker inherited the parent's handles: HDF5 file handles must not
             # be shared across processes, so this worker opens its own (the inherited ones are
@@ -271,7 +271,7 @@ class WindowDataset(Dataset):
             self._open, self._pid = {}, os.getpid()
         f = self._open.get(i)
         if f is None:
-            f = self._open[i] = store.EpisodeFile(self.files[i])
+            f = self._open[i] = episode_file.EpisodeFile(self.files[i])
         return f
 
     def steps(self, stream: str, t: int, n_steps: int) -> np.ndarray:
