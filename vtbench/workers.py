@@ -118,10 +118,10 @@ class Retries:
         self.tries[key] += 1
         retry = self.tries[key] <= self.retries
         if retry:
-            what = "retrying it on a fresh worker"
+            what = "; retrying it on a fresh worker"
         else:
-            what = ("again; " if self.tries[key] > 1 else "") + "recorded as an error"
-        print(f"warning: {why}; {what}" + (f"\n{detail}" if detail else ""), file=sys.stderr)
+            what = (" again" if self.tries[key] > 1 else "") + "; recorded as an error"
+        print(f"warning: {why}{what}" + (f"\n{detail}" if detail else ""), file=sys.stderr)
         return None if retry else self.tries[key]
 
 

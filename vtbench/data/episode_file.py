@@ -69,8 +69,8 @@ SCHEMA_VERSION = 1
 EPISODE_SUFFIX = ".h5"
 TMP_MARK = ".tmp-"
 
-# Root attributes stored as JSON text (decoded on read).
-JSON_ATTRS = (
+# Root attributes stored as JSON text (decoded on read); the first ones every episode has.
+REQUIRED_JSON_ATTRS = (
     "env_kwargs",
     "spec_kwargs",
     "sensor_spec",
@@ -78,10 +78,8 @@ JSON_ATTRS = (
     "perturbations_applied",
     "outcome",
     "provenance",
-    "expert",
-    "collection",
-    "replayed_from",
 )
+JSON_ATTRS = (*REQUIRED_JSON_ATTRS, "expert", "collection", "replayed_from")
 REQUIRED_ATTRS = (
     "format",
     "schema_version",
@@ -97,13 +95,7 @@ REQUIRED_ATTRS = (
     "tactile_hz",
     "camera_every",
     "complete",
-    "env_kwargs",
-    "spec_kwargs",
-    "sensor_spec",
-    "perturbations_requested",
-    "perturbations_applied",
-    "outcome",
-    "provenance",
+    *REQUIRED_JSON_ATTRS,
 )
 # Streams every episode has, with their expected sample counts (None: checked against the rate).
 PER_STEP_STREAMS = (

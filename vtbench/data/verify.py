@@ -67,6 +67,14 @@ def expected_publications(n_steps: int, dt: float, rate_hz: float) -> int:
     return count
 
 
+def _read_all(ds, what: str, problems: list[str]) -> None:
+    """Reads all of ``ds`` (HDF5 checks each chunk's fletcher32 sum); a failure is a problem."""
+    try:
+        ds[()]
+    except Exception as exc:
+        problems.append(f"{what}: {exc}")
+
+
 def verify_episode(
     path: str | Path, expected_sha256: str | None = None, full: bool = True
 ) -> list[str]:
@@ -144,12 +152,9 @@ def verify_episode(
                         f"(one per {every} control steps)"
                     )
             if full:
-                try:
-                    g["data"][()]
-                except Exception as exc:
-                    problems.append(
-                        f"stream {name!r}: data unreadable (checksum/truncation): {exc}"
-                    )
+                _read_all(
+                    g["data"], f"stream {name!r}: data unreadable (checksum/truncation)", problems
+                )
         if "state" not in f["sim"]:
             problems.append("missing /sim/state")
         else:
@@ -160,20 +165,14 @@ def verify_episode(
             if size is not None and ds.shape[1] != int(size):
                 problems.append(f"/sim/state width {ds.shape[1]} != recorded size {size}")
             if full:
-                try:
-                    ds[()]
-                except Exception as exc:
-                    problems.append(f"/sim/state unreadable (checksum/truncation): {exc}")
+                _read_all(ds, "/sim/state unreadable (checksum/truncation)", problems)
         if "labels" in f:
             for name in f["labels"]:
                 ds = f["labels"][name]
                 if ds.shape[0] != n + 1:
                     problems.append(f"label {name!r}: {ds.shape[0]} samples, expected {n + 1}")
                 elif full:
-                    try:
-                        ds[()]
-                    except Exception as exc:
-                        problems.append(f"label {name!r} unreadable: {exc}")
+                    _read_all(ds, f"label {name!r} unreadable", problems)
     except Exception as exc:  # any other read error is a corrupt file
         problems.append(f"read error: {exc}")
     finally:
