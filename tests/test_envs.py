@@ -206,3 +206,79 @@ def test_reset_leaves_nothing_of_the_previous_episode(env_id):
             break
     used.close()
     fresh.close()
+
+
+def _state(value, depth: int = 0):
+    """A comparable copy of a task's state: arrays copied, objects walked through ``__dict__``."""
+    if isinstance(value, np.ndarray):
+        return ("array", value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, dict):
+        return {k: _state(v, depth + 1) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_state(v, depth + 1) for v in value]
+    if type(value).__module__.startswith("mujoco") or depth > 6:
+        return type(value).__name__
+    if hasattr(value, "__dict__"):
+        return {"__type__": type(value).__name__, **_state(vars(value), depth + 1)}
+    return value
+
+
+def _sim_state(env) -> list[bytes]:
+    m, d = env.model, env.data
+    arrays = (
+        d.qpos,
+        d.qvel,
+        d.ctrl,
+        d.mocap_pos,
+        m.geom_size,
+        m.geom_quat,
+        m.geom_rgba,
+        m.body_pos,
+    )
+    return [a.tobytes() for a in arrays]
+
+
+def _pure(base, name: str, calls: list[str]):
+    """Wraps ``base.task.<name>``: each call runs twice, and both answers and the task's and the
+    simulation's state before, between and after must agree."""
+    original = getattr(base.task, name)
+
+    def twice(*args):
+        state = (_state(vars(base.task)), _sim_state(base))
+        first = original(*args)
+        between = (_state(vars(base.task)), _sim_state(base))
+        again = original(*args)
+        assert again == first, (
+            f"{name}() gave another answer when called again (call {len(calls) + 1})"
+        )
+        assert state == between == (_state(vars(base.task)), _sim_state(base)), (
+            f"{name}() changed the task's or the simulation's state (call {len(calls) + 1})"
+        )
+        calls.append(name)
+        return first
+
+    setattr(base.task, name, twice)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_evaluate_and_reward_are_pure_reads(env_id):
+    """Under its expert, at reset and at every step, each task's evaluate() and reward() called
+    twice give the same answer and change neither the task nor the simulation: the per-step
+    bookkeeping lives in after_step and after_sensing."""
+    from vtbench.agents.builtin import ExpertAgent
+    from vtbench.agents.protocol import episode_spec
+
+    expert = ExpertAgent()
+    env = gym.make(env_id, **expert.env_kwargs)
+    expert.attach_env(env)
+    calls: list[str] = []
+    for name in ("evaluate", "reward"):
+        _pure(env.unwrapped, name, calls)
+    obs, _ = env.reset(seed=3)
+    expert.reset(episode_spec(env), 3)
+    for _ in range(60):
+        obs, _, terminated, truncated, _ = env.step(expert.act(obs))
+        if terminated or truncated:
+            break
+    assert calls.count("evaluate") > 1 and calls.count("reward") > 1
+    env.close()

@@ -283,17 +283,22 @@ class AdjustTask(Task):
     def _pads_on_object(self, scene) -> tuple[bool, bool]:
         return tuple(p.in_contact and p.contact_body == self.body for p in scene.sensor.pads)
 
+    def after_sensing(self, model, data, scene):
+        angle, rate = self.rotation(data)
+        rot_deg = math.degrees(angle)
+        self.max_rotation_deg = max(self.max_rotation_deg, abs(rot_deg))
+        on = self._pads_on_object(scene)
+        self._off_steps = 0 if (on[0] or on[1]) else self._off_steps + 1
+        turned = abs(rot_deg) >= ROTATION_GOAL_DEG
+        rest = abs(math.degrees(rate)) < REST_RATE_DEG_S
+        self._held_steps = self._held_steps + 1 if (turned and on[0] and on[1] and rest) else 0
+
     def evaluate(self, model, data, scene):
         angle, rate = self.rotation(data)
         rot_deg = math.degrees(angle)
         rate_deg = math.degrees(rate)
-        self.max_rotation_deg = max(self.max_rotation_deg, abs(rot_deg))
         on = self._pads_on_object(scene)
         both = on[0] and on[1]
-        self._off_steps = 0 if (on[0] or on[1]) else self._off_steps + 1
-        turned = abs(rot_deg) >= ROTATION_GOAL_DEG
-        rest = abs(rate_deg) < REST_RATE_DEG_S
-        self._held_steps = self._held_steps + 1 if (turned and both and rest) else 0
         grip = max(p.normal_force for p in scene.sensor.pads)
         fail = ""
         if self._off_steps >= DROP_STEPS:

@@ -407,10 +407,13 @@ class AssemblyTask(Task):
         """Plug on port: the pads hold the plug throughout, so that is the task's contact."""
         return bool(np.linalg.norm(self.port_force) > 0.02)
 
-    def evaluate(self, model, data, scene):
-        L = self.obj.plug_length
+    def _home(self, data) -> bool:
         depth, lateral, tilt, _ = self.plug_state(data)
-        home = depth >= L - INSERT_TOL and np.abs(lateral).max() <= ALIGN_TOL and tilt <= TILT_TOL
+        L = self.obj.plug_length
+        return depth >= L - INSERT_TOL and np.abs(lateral).max() <= ALIGN_TOL and tilt <= TILT_TOL
+
+    def after_sensing(self, model, data, scene):
+        home = self._home(data)
         self._home_steps = self._home_steps + 1 if home else 0
         force = float(np.linalg.norm(self.port_force))
         self._jam_steps = (
@@ -418,6 +421,12 @@ class AssemblyTask(Task):
         )
         held = any(p.in_contact and p.contact_body == self.body for p in scene.sensor.pads)
         self._free_steps = 0 if held else self._free_steps + 1
+
+    def evaluate(self, model, data, scene):
+        L = self.obj.plug_length
+        depth, lateral, tilt, _ = self.plug_state(data)
+        home = self._home(data)
+        force = float(np.linalg.norm(self.port_force))
         fail = ""
         if self._jam_steps >= JAM_STEPS:
             fail = "jammed"

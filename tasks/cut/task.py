@@ -391,7 +391,6 @@ class CutTask(Task):
         self._board_force = 0.0
         self._edge_speed = 0.0
         self._prev_edge = data.site_xpos[self.edge_site].copy()
-        self._slip = 0.0
 
     def _set_front(self, model, data) -> None:
         """Lowers the cut front's spring rest position to the current cut depth; moves the kerf.
@@ -445,23 +444,28 @@ class CutTask(Task):
             self._set_front(model, data)
         self._front_force, self._object_force, self._board_force = front, obj, board
 
-    def _knife_state(self, data, scene) -> tuple[bool, float]:
-        held = any(p.in_contact and p.contact_body == self.knife_body for p in scene.sensor.pads)
+    def _knife_offset(self, data) -> np.ndarray:
+        """The knife's position relative to the TCP, in the TCP frame."""
         tcp_mat = data.site_xmat[self.tcp_site].reshape(3, 3)
-        offset = tcp_mat.T @ (data.xpos[self.knife_body] - data.site_xpos[self.tcp_site])
-        if self._grasp_offset is None:
-            self._grasp_offset = offset.copy()
-        return held, float(np.linalg.norm(offset - self._grasp_offset))
+        return tcp_mat.T @ (data.xpos[self.knife_body] - data.site_xpos[self.tcp_site])
+
+    def _knife_slip(self, data) -> float:
+        """How far (m) the knife moved in the hand since the grasp settled."""
+        return float(np.linalg.norm(self._knife_offset(data) - self._grasp_offset))
 
     def interaction_contact(self, model, data, scene):
         """Knife on the vegetable or the board: the pads hold the knife throughout."""
         return (self._front_force + self._object_force + self._board_force) > 0.05
 
-    def evaluate(self, model, data, scene):
-        held, slip = self._knife_state(data, scene)
-        lost = not held or slip > MAX_SLIP_M
+    def after_sensing(self, model, data, scene):
+        if self._grasp_offset is None:  # at reset, after the env's settle steps
+            self._grasp_offset = self._knife_offset(data).copy()
+        held = any(p.in_contact and p.contact_body == self.knife_body for p in scene.sensor.pads)
+        lost = not held or self._knife_slip(data) > MAX_SLIP_M
         self._lost_steps = self._lost_steps + 1 if lost else 0
-        self._slip = slip
+
+    def evaluate(self, model, data, scene):
+        slip = self._knife_slip(data)
         m = self.material
         fail = ""
         if m.crushed:
@@ -497,7 +501,7 @@ class CutTask(Task):
             "progress": evaluation.progress,
             "cutting": 0.05 * self.material.failed_last,
             "overload": -over,
-            "slip": -10.0 * self._slip,
+            "slip": -10.0 * evaluation.extra["knife_slip"],
             "success": 5.0 * float(evaluation.success),
         }
 

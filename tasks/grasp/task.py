@@ -309,11 +309,15 @@ class GraspTask(Task):
             [p.normal_force if p.contact_body == self.body else 0.0 for p in scene.sensor.pads]
         )
 
-    def evaluate(self, model, data, scene):
+    def _heights(self, data, scene) -> tuple[float, float]:
+        """(lift of the fruit above its rest height, fruit height relative to the TCP), m."""
         z = float(data.xpos[self.body][2])
-        if self._rest_z is None:
-            self._rest_z = z
-        height = z - self._rest_z
+        return z - self._rest_z, z - float(scene.embodiment.tcp_pose(data)[0][2])
+
+    def after_sensing(self, model, data, scene):
+        if self._rest_z is None:  # at reset, after the env's settle steps
+            self._rest_z = float(data.xpos[self.body][2])
+        height, rel = self._heights(data, scene)
         forces = self._pad_forces(scene)
         both = bool(np.all(forces > 0.0))
         touching = bool(np.any(forces > 0.0))
@@ -322,8 +326,6 @@ class GraspTask(Task):
         self.peak_grip_force = max(self.peak_grip_force, grip)
         self._force_hist = np.roll(self._force_hist, 1)
         self._force_hist[0] = grip
-        tcp_z = float(scene.embodiment.tcp_pose(data)[0][2])
-        rel = z - tcp_z
         self._free = 0 if touching else self._free + 1
         if both:
             self._apart = 0
@@ -349,6 +351,10 @@ class GraspTask(Task):
             self._fail = fail
         lifted = height >= LIFT_HEIGHT_M
         self._held = self._held + 1 if (lifted and both and not fail) else 0
+
+    def evaluate(self, model, data, scene):
+        height, rel = self._heights(data, scene)
+        fail = self._fail
         lift_frac = float(np.clip(height / LIFT_HEIGHT_M, 0.0, 1.0))
         hold_frac = min(1.0, self._held / self.hold_steps)
         return Evaluation(
@@ -357,7 +363,7 @@ class GraspTask(Task):
             progress=lift_frac * (0.5 + 0.5 * hold_frac),
             extra={
                 "height": height,
-                "grip_force": grip,
+                "grip_force": self.grip_force,
                 "crush_force": self.fruit.crush_force_n,
                 "slip": float(self._rel_max - rel) if self._gripped else 0.0,
             },

@@ -113,13 +113,16 @@ class ProbeTask(Task):
     def _bottom(self, data) -> float:
         return float(data.xpos[self.body][2] - self.half_height)
 
-    def evaluate(self, model, data, scene):
+    def after_sensing(self, model, data, scene):
         height = self._bottom(data)
         both = all(p.in_contact and p.contact_body == self.body for p in scene.sensor.pads)
         lifted = height >= LIFT_HEIGHT_M
         self._held_steps = self._held_steps + 1 if (lifted and both) else 0
         if height > 0.01:
             self._was_lifted = True
+
+    def evaluate(self, model, data, scene):
+        height = self._bottom(data)
         fail = ""
         if self._was_lifted and height < 0.002 and not scene.sensor.in_contact:
             fail = "dropped"

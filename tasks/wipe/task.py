@@ -541,7 +541,7 @@ class WipeTask(Task):
         self._surface_steps = 0
         self._slip = np.zeros(3)
         self._slip_angle = 0.0
-        self._prev_progress = 0.0
+        self._erased_before = 0.0
         self._rel_pos = np.zeros(3)
         self._step_count = 0
         self._ink_dirty = False
@@ -590,6 +590,7 @@ class WipeTask(Task):
                 data.geom_xpos[self.head_geom],
                 data.geom_xmat[self.head_geom].reshape(3, 3),
             )
+        self._erased_before = self.ink.erased_fraction  # the reward's gain is this step's
         self.ink.step(q, HEAD_HALF, force, self._compression)
         self._surface_contact = force > 0.05
         self._surface_steps += int(self._surface_contact)
@@ -638,9 +639,11 @@ class WipeTask(Task):
         """Sponge on the object: the pads hold the eraser throughout, so that is the contact."""
         return bool(self._surface_contact)
 
-    def evaluate(self, model, data, scene):
-        if self._grasp_ref is None:  # first call: after the env's settle steps
+    def after_sensing(self, model, data, scene):
+        if self._grasp_ref is None:  # at reset, after the env's settle steps
             self._grasp_ref = self._tool_in_hand(data)
+
+    def evaluate(self, model, data, scene):
         frac = self.ink.erased_fraction
         return Evaluation(
             success=bool(frac >= self.config.success_fraction and not self._fail),
@@ -666,8 +669,7 @@ class WipeTask(Task):
         and the success bonus (the env adds its deformation and failure terms)."""
         lo, hi = self.obj.force_band
         f = self._force
-        gain = evaluation.progress - self._prev_progress
-        self._prev_progress = evaluation.progress
+        gain = evaluation.progress - self._erased_before
         return {
             "progress": evaluation.progress,
             "erase_gain": 20.0 * gain,

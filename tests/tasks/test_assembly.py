@@ -226,6 +226,7 @@ def test_success_needs_full_depth_for_consecutive_steps():
         d.time += 1e-3  # a new state for the task's per-step cache
         mujoco.mj_forward(m, d)
         for _ in range(SUCCESS_STEPS):
+            task.after_sensing(m, d, base.scene)
             ev = task.evaluate(m, d, base.scene)
         assert ev.extra["depth"] == pytest.approx(depth, abs=1e-9)
         assert ev.success == home

@@ -147,6 +147,7 @@ def test_crush_filter_ignores_a_one_step_spike():
     def judge(force):
         for p in pads:
             p.normal_force = force
+        task.after_sensing(base.model, base.data, scene)
         return task.evaluate(base.model, base.data, scene)
 
     assert judge(0.5).fail == ""

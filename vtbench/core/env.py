@@ -4,8 +4,9 @@ One control step (60 Hz by default):
 
     validate action -> step-phase perturbations -> controller writes data.ctrl -> physics substeps
     (600 Hz; the native tactile sensor is computed on the last substep only) -> task material update
-    -> tactile physics (every control step) and publication (at the sensor's rate) -> camera frames
-    when due (15 Hz) -> task.evaluate -> observation, reward, flags, info.
+    -> tactile physics (every control step) and publication (at the sensor's rate) -> task
+    bookkeeping (``after_sensing``) -> camera frames when due (15 Hz) -> task.evaluate (a pure
+    read) -> observation, reward, flags, info.
 
 Evaluation and data collection both go through this path, so what a policy sees in evaluation is
 exactly what the demonstrations recorded.
@@ -226,6 +227,7 @@ class VTEnv(gym.Env):
         self._frames: dict[str, np.ndarray] = {}
         self._episode_ready = True
         self._sense_tactile(force_publish=True)
+        self.task.after_sensing(m, d, self.scene)
         evaluation = self.task.evaluate(m, d, self.scene)
         self._contact = bool(self.task.interaction_contact(m, d, self.scene))
         self._sense_cameras(force_publish=True)
@@ -246,6 +248,7 @@ class VTEnv(gym.Env):
             return self._unstable()
         self.task.after_step(m, d, self.scene)
         self._sense_tactile(force_publish=False)
+        self.task.after_sensing(m, d, self.scene)
         evaluation = self.task.evaluate(m, d, self.scene)
         self._contact = bool(self.task.interaction_contact(m, d, self.scene))
         if self._contact:

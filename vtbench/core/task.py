@@ -29,7 +29,7 @@ class Scene:
     the env refreshes after every control step's physics: a task's material model reads its
     contact forces there (``after_step`` runs after it is refreshed) instead of walking MuJoCo's
     contact list itself. ``sensor`` holds the pads' state as of the previous control step while
-    ``after_step`` runs (the sensor is updated after it).
+    ``after_step`` runs (the sensor is updated after it) and this step's from ``after_sensing`` on.
 
     ``changed_textures``: ids of textures whose pixels (``model.tex_data``) the task rewrote, e.g.
     marks that fade as they are wiped off. The env uploads them to its renderers before the next
@@ -127,9 +127,20 @@ class Task:
 
         The step's contact forces are in ``scene.contacts``
         (:class:`vtbench.sim.contacts.ContactForces`), e.g. ``scene.contacts.between(tool, work)``.
+        The tactile sensor has not been updated yet: ``scene.sensor`` is the previous step's.
+        """
+
+    def after_sensing(self, model, data, scene: Scene) -> None:
+        """Called once per control step after the tactile update, and once at reset after the
+        settle steps: per-step bookkeeping (hold and drop counters, peaks, latched failures).
+
+        It is the one place a task's judgement state advances, so ``evaluate`` and ``reward`` can
+        be pure reads, and what it reads of ``scene.sensor`` is this step's.
         """
 
     def evaluate(self, model, data, scene: Scene) -> Evaluation:
+        """The judgement of the current state; reads state and never changes it (the env may
+        call it more than once per step)."""
         raise NotImplementedError
 
     def interaction_contact(self, model, data, scene: Scene) -> bool:
@@ -143,7 +154,10 @@ class Task:
         return scene.sensor.in_contact
 
     def reward(self, model, data, scene: Scene, evaluation: Evaluation) -> dict[str, float]:
-        """Dense reward terms; the env sums them. Default: progress plus a success bonus."""
+        """Dense reward terms; the env sums them. Default: progress plus a success bonus.
+
+        Like ``evaluate`` a pure read: a term that needs the previous step's value keeps it in
+        ``after_step`` or ``after_sensing``."""
         return {"progress": evaluation.progress, "success": 5.0 * float(evaluation.success)}
 
     def privileged(self, model, data) -> np.ndarray:
