@@ -366,6 +366,8 @@ class AssemblyTask(Task):
         self._home_steps = 0
         self._jam_steps = 0
         self._free_steps = 0
+        self._peak_port_force = 0.0
+        self._max_depth = 0.0
         self.port_force = np.zeros(3)
 
     # -- measurements ----------------------------------------------------------------------------
@@ -421,6 +423,14 @@ class AssemblyTask(Task):
         )
         held = any(p.in_contact and p.contact_body == self.body for p in scene.sensor.pads)
         self._free_steps = 0 if held else self._free_steps + 1
+        self._peak_port_force = max(self._peak_port_force, force)
+        self._max_depth = max(self._max_depth, self.plug_state(data)[0])
+
+    def episode_stats(self):
+        return {
+            "peak_port_force_n": self._peak_port_force,
+            "max_depth_fraction": self._max_depth / self.obj.plug_length,
+        }
 
     def evaluate(self, model, data, scene):
         L = self.obj.plug_length

@@ -391,6 +391,8 @@ class CutTask(Task):
         self._board_force = 0.0
         self._edge_speed = 0.0
         self._prev_edge = data.site_xpos[self.edge_site].copy()
+        self._max_slip = 0.0
+        self._peak_object_force = 0.0
 
     def _set_front(self, model, data) -> None:
         """Lowers the cut front's spring rest position to the current cut depth; moves the kerf.
@@ -461,8 +463,18 @@ class CutTask(Task):
         if self._grasp_offset is None:  # at reset, after the env's settle steps
             self._grasp_offset = self._knife_offset(data).copy()
         held = any(p.in_contact and p.contact_body == self.knife_body for p in scene.sensor.pads)
-        lost = not held or self._knife_slip(data) > MAX_SLIP_M
+        slip = self._knife_slip(data)
+        lost = not held or slip > MAX_SLIP_M
         self._lost_steps = self._lost_steps + 1 if lost else 0
+        self._max_slip = max(self._max_slip, slip)
+        self._peak_object_force = max(self._peak_object_force, self._object_force)
+
+    def episode_stats(self):
+        return {
+            "peak_object_force_n": self._peak_object_force,
+            "max_knife_slip_mm": self._max_slip * 1e3,
+            "cut_fraction": self.material.fraction,
+        }
 
     def evaluate(self, model, data, scene):
         slip = self._knife_slip(data)

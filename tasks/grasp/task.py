@@ -299,6 +299,7 @@ class GraspTask(Task):
         self._apart = 0  # steps since both pads last touched the fruit
         self._free = 0  # steps since any pad last touched it
         self._was_lifted = False
+        self._max_slip = 0.0
         self._fail = ""
         self.grip_force = 0.0
         self.peak_grip_force = 0.0
@@ -351,6 +352,14 @@ class GraspTask(Task):
             self._fail = fail
         lifted = height >= LIFT_HEIGHT_M
         self._held = self._held + 1 if (lifted and both and not fail) else 0
+        if self._gripped:
+            self._max_slip = max(self._max_slip, self._rel_max - rel)
+
+    def episode_stats(self):
+        return {
+            "peak_grip_over_crush": self.peak_grip_force / self.fruit.crush_force_n,
+            "max_slip_mm": self._max_slip * 1e3,
+        }
 
     def evaluate(self, model, data, scene):
         height, rel = self._heights(data, scene)

@@ -375,6 +375,9 @@ class PeelTask(Task):
             },
         )
 
+    def episode_stats(self):
+        return {"peak_blade_force_n": self.max_blade_force, "peeled_fraction": self.skin.fraction}
+
     def reward(self, model, data, scene, evaluation):
         lo, hi = self.veg.band_n
         f = self.blade_force

@@ -540,6 +540,7 @@ class WipeTask(Task):
         self._surface_contact = False
         self._surface_steps = 0
         self._slip = np.zeros(3)
+        self._max_slip = 0.0
         self._slip_angle = 0.0
         self._erased_before = 0.0
         self._rel_pos = np.zeros(3)
@@ -642,6 +643,14 @@ class WipeTask(Task):
     def after_sensing(self, model, data, scene):
         if self._grasp_ref is None:  # at reset, after the env's settle steps
             self._grasp_ref = self._tool_in_hand(data)
+        self._max_slip = max(self._max_slip, _norm3(self._slip))
+
+    def episode_stats(self):
+        return {
+            "peak_surface_force_n": self._peak_force,
+            "max_tool_slip_mm": self._max_slip * 1e3,
+            "ink_removed": self.ink.ink_removed,
+        }
 
     def evaluate(self, model, data, scene):
         frac = self.ink.erased_fraction

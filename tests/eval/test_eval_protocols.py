@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import subprocess
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -202,3 +204,27 @@ def test_seeds_are_deterministic_disjoint_and_distinct():
     # a work item survives a JSON round trip
     item = a.items[-1]
     assert P.WorkItem.from_dict(item.to_dict()) == item
+
+
+PROTOCOL_FILES = sorted((Path(__file__).resolve().parents[2] / "docs" / "protocols").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", PROTOCOL_FILES, ids=lambda p: p.name)
+def test_protocol_files_build_and_reuse_the_paper_perturbation(path):
+    """A protocol defined as data loads, hashes, expands for the installed tasks, and any vertical
+    displacement it applies is the benchmark's P (distance, trigger, duration)."""
+    proto = P.get_protocol(str(path))
+    assert proto.name not in P.PROTOCOLS and len(proto.hash) == 64
+    assert P.protocol_from_dict(proto.to_dict()).hash == proto.hash
+    assert P.build_work_list(proto).items
+    paper_p = next(r.perturbation for r in P.PROTOCOLS["paper"].rules if r.perturbation)
+    for rule in proto.rules:
+        if rule.perturbation and rule.perturbation["kind"] == "vertical_displacement":
+            assert rule.perturbation == paper_p
+
+
+def test_a_protocol_file_may_not_take_a_builtin_name(tmp_path):
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps(P.PROTOCOLS["quick"].to_dict()))
+    with pytest.raises(ValueError, match="built-in protocol"):
+        P.get_protocol(str(path))

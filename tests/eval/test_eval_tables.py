@@ -145,3 +145,33 @@ def test_tactile_frames():
     assert img[15 * 6, 10 * 6].sum() > img[2 * 6, 2 * 6].sum()  # the pressed area is brighter
     frame = compose_frame(np.zeros((60, 80, 3), np.uint8), img, img, "cap")
     assert frame.shape[0] == 60 and frame.shape[1] > 80 + 2 * 30
+
+
+def test_stats_table_pools_episode_statistics_and_deciles():
+    def rec(setting, ratio, force, deciles, stats):
+        return {
+            "task": "grasp",
+            "setting": setting,
+            "contact_ratio": ratio,
+            "peak_pad_force_n": force,
+            "contact_area_deciles": deciles,
+            "stats": stats,
+        }
+
+    records = [
+        rec("O", 0.5, 1.0, [3, 1] + [0] * 8, {"slip_mm": 0.2}),
+        rec("O", 0.7, 2.0, [0, 4] + [0] * 8, {"slip_mm": 0.4}),
+        rec("G", 0.1, 0.5, [0] * 10, {}),
+    ]
+    df = tables.stats_table(records, [("grasp", "O"), ("grasp", "G")])
+    o, g = df.iloc[0], df.iloc[1]
+    assert o["n"] == 2 and o["statistics"] == ["contact_ratio", "peak_pad_force_n", "slip_mm"]
+    assert o["contact_ratio_mean"] == pytest.approx(0.6) and o["peak_pad_force_n_max"] == 2.0
+    assert o["slip_mm_mean"] == pytest.approx(0.3) and o["slip_mm_max"] == 0.4
+    assert o["area_deciles"] == [0.375, 0.625] + [0.0] * 8
+    assert g["area_deciles"] is None  # no contact steps
+    md = tables.stats_markdown(df.assign(column=["Grasp O", "Grasp G"]))
+    assert "slip_mm 0.30 / 0.40" in md and "| Grasp G | 1 | 0.10 / 0.10 | 0.50 / 0.50 | – |" in md
+    assert "| Grasp O | 0.38 | 0.62 |" in tables.deciles_markdown(
+        df.assign(column=["Grasp O", "G"])
+    )

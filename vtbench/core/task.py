@@ -5,8 +5,8 @@ props to the scene, places them at reset, and judges the episode. Everything els
 sensors, cameras, perturbations, the 60 Hz loop, action checks) is the env's.
 
 A task's class docstring is its page: Description / Randomization / Success / Failure /
-Perturbations sections and the object table. ``tasks/probe`` is the smallest complete task: copy
-its folder to start a new one.
+Perturbations sections and the object table. ``tasks/probe`` is the smallest complete task and
+the template: copy its folder (task.py, expert.py, README.md) to start a new one.
 """
 
 from __future__ import annotations
@@ -159,6 +159,16 @@ class Task:
         Like ``evaluate`` a pure read: a term that needs the previous step's value keeps it in
         ``after_step`` or ``after_sensing``."""
         return {"progress": evaluation.progress, "success": 5.0 * float(evaluation.success)}
+
+    def episode_stats(self) -> dict[str, float]:
+        """The family's statistics of the episode so far (peak task forces, slip, material
+        progress), kept up to date in ``after_step`` / ``after_sensing``.
+
+        The evaluation runner reads them when an episode ends into the record's ``stats`` and
+        averages each over a cell's episodes in the metric tables, beside the contact ratio, peak
+        pad force and contact-area deciles it records for every task. Names say their unit.
+        """
+        return {}
 
     def privileged(self, model, data) -> np.ndarray:
         return np.zeros(self.privileged_dim)

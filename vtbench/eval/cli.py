@@ -32,7 +32,19 @@ def add_commands(sub) -> None:
         metavar="KEY=VALUE",
         help="option passed to the agent factory (VALUE parsed as JSON if it can be)",
     )
-    ev.add_argument("--protocol", default="paper", help="paper | full | quick | ci (default paper)")
+    ev.add_argument(
+        "--protocol",
+        default="paper",
+        help="paper | full | quick | ci (default paper), or a protocol file PATH.json",
+    )
+    ev.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env kwarg set in every episode, e.g. embodiment=tacumi or sensor=gelsight_mini "
+        "(VALUE parsed as JSON if it can be; recorded)",
+    )
     ev.add_argument("--tasks", default=None, help="comma-separated tasks (default: the protocol's)")
     ev.add_argument("--settings", default=None, help="comma-separated settings among O,G,P")
     ev.add_argument("--backend", default="local", choices=("local", "process", "ray"))
@@ -106,12 +118,12 @@ def _error(msg: str) -> int:
     return 2
 
 
-def _options(pairs: list[str]) -> dict:
+def _options(pairs: list[str], flag: str = "--agent-option") -> dict:
     out = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key:
-            raise ValueError(f"--agent-option {pair!r} must look like KEY=VALUE")
+            raise ValueError(f"{flag} {pair!r} must look like KEY=VALUE")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -128,7 +140,7 @@ def cmd_evaluate(args) -> int:
     try:
         get_agent_factory(args.agent)  # an unknown agent fails before anything starts
         protocol = get_protocol(args.protocol)
-        overrides = {}
+        overrides = _options(args.env, "--env")
         if args.max_episode_steps is not None:
             overrides["max_episode_steps"] = int(args.max_episode_steps)
         worklist = build_work_list(protocol, args.tasks, args.settings, overrides)

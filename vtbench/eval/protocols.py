@@ -273,11 +273,44 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
+def protocol_from_dict(d: dict[str, Any]) -> Protocol:
+    """A protocol from its JSON content (:meth:`Protocol.content`; ``description`` optional)."""
+    rules = tuple(
+        Rule(
+            setting=r["setting"],
+            tasks=tuple(r["tasks"]),
+            trials=int(r["trials"]),
+            objects=r.get("objects", "eval"),
+            variants=tuple(
+                Variant(v["label"], dict(v.get("kwargs", {})))
+                for v in r.get("variants", [DEFAULT_VARIANT.to_dict()])
+            ),
+            perturbation=r.get("perturbation"),
+            direction=r.get("direction", "alternate"),
+        )
+        for r in d["rules"]
+    )
+    if d["name"] in PROTOCOLS:
+        raise ValueError(
+            f"protocol file names itself {d['name']!r}, a built-in protocol: seeds derive from the "
+            f"name, so choose another"
+        )
+    return Protocol(
+        d["name"], int(d["version"]), rules, tuple(d["default_tasks"]), d.get("description", "")
+    )
+
+
 def get_protocol(name: str | Protocol) -> Protocol:
+    """A built-in protocol by name, or one defined as data in a JSON file (a path ending .json)."""
     if isinstance(name, Protocol):
         return name
+    if name.endswith(".json"):
+        from pathlib import Path
+
+        return protocol_from_dict(json.loads(Path(name).read_text()))
     if name not in PROTOCOLS:
-        raise unknown_name("protocol", name, PROTOCOLS)
+        err = unknown_name("protocol", name, PROTOCOLS)
+        raise type(err)(f"{err}, or a protocol file PATH.json")
     return PROTOCOLS[name]
 
 

@@ -76,8 +76,15 @@ def _mean(values: list[float]) -> float | None:
 
 
 def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
-    """Runs one episode of ``item`` with ``agent`` on ``env`` and returns its record."""
+    """Runs one episode of ``item`` with ``agent`` on ``env`` and returns its record.
+
+    Besides the outcome it records the contact statistics every family shares (the effective
+    contact ratio, the peak pad normal force, the counts of contact steps per decile of the pad's
+    contact area) and, under ``stats``, the task's own (:meth:`vtbench.core.task.Task.episode_stats`,
+    read when the episode ends).
+    """
     from vtbench.agents.protocol import episode_spec
+    from vtbench.data.stats import decile_counts
 
     t0 = time.perf_counter()
     options = None
@@ -94,7 +101,8 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
         )
     if video is not None:
         video.capture(force=True)
-    tangential, deformation = [], []
+    tangential, deformation, areas = [], [], []
+    peak_force = 0.0
     total = 0.0
     steps = 0
     p_step = broke_at = recovered_at = None
@@ -105,9 +113,11 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
         steps += 1
         total += float(reward)
         contact = bool(info["contact"])
+        peak_force = max(peak_force, *info["normal_force"])
         if contact:
             tangential.append(float(info["tangential_deformation"]))
             deformation.append(float(info["deformation"]))
+            areas.append(float(info["contact_area"]))
         if p_step is None and info.get("perturbations"):
             p_step = int(info["perturbations"][0]["step"])
         if p_step is not None:
@@ -133,6 +143,10 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
         "tangential_deformation_max": max(tangential) if tangential else None,
         "deformation_mean": _mean(deformation),
         "deformation_max": float(info["max_deformation"]),
+        "contact_ratio": len(tangential) / steps if steps else None,
+        "peak_pad_force_n": float(peak_force),
+        "contact_area_deciles": decile_counts(areas).tolist(),
+        "stats": dict(env.unwrapped.task.episode_stats()),
         "perturbations_applied": applied,
         "perturbation_step": p_step,
         "contact_broken": None if p_step is None else broke_at is not None,
@@ -847,7 +861,10 @@ def write_run_outputs(
     files = {"records": out / RECORDS_FILE, "results": out / RESULTS_FILE}
     (out / RESULTS_FILE).write_text(json.dumps(json.loads(dumps(doc)), indent=1, sort_keys=True))
     cells = tables.cell_table(records, worklist.columns, worklist.notes)
-    files.update(tables.write_tables(out, cells, header["agent"]["name"], header["provenance"]))
+    stats = tables.stats_table(records, worklist.columns)
+    files.update(
+        tables.write_tables(out, cells, header["agent"]["name"], header["provenance"], stats)
+    )
     files["figure"] = plots.success_figure(
         {header["agent"]["name"]: cells},
         out / "success.png",

@@ -161,6 +161,80 @@ def cells_frame(cells: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(cells, columns=CELL_COLUMNS)
 
 
+# -- episode statistics ----------------------------------------------------------------------------
+SHARED_STATS = ("contact_ratio", "peak_pad_force_n")
+DECILE_LABELS = tuple(f"{10 * i}-{10 * i + 10}%" for i in range(10))
+
+
+def episode_statistics(record: dict[str, Any]) -> dict[str, float]:
+    """One episode's statistics: the ones the runner records for every task, then the task's."""
+    out = {k: record[k] for k in SHARED_STATS if record.get(k) is not None}
+    out.update(record.get("stats") or {})
+    return out
+
+
+def stats_table(
+    records: list[dict[str, Any]], groups: list[tuple], keys: tuple[str, ...] = ("task", "setting")
+) -> pd.DataFrame:
+    """One row per group (the values of ``keys``, in the order of ``groups``): episodes ``n``, the
+    mean and maximum of every episode statistic (``<name>_mean``, ``<name>_max``; ``statistics``
+    lists the names in order), and the contact-area decile shares pooled over the group's contact
+    steps (``area_deciles``, fractions summing to 1)."""
+    by: dict[tuple, list[dict]] = {tuple(g): [] for g in groups}
+    for r in records:
+        g = tuple(r.get(k) for k in keys)
+        if g in by:
+            by[g].append(r)
+    rows = []
+    for g, rs in by.items():
+        stats = [episode_statistics(r) for r in rs]
+        names = list(dict.fromkeys(n for st in stats for n in st))
+        row: dict[str, Any] = dict(zip(keys, g, strict=True))
+        row.update({"n": len(rs), "statistics": names})
+        for name in names:
+            row[f"{name}_mean"] = _mean(st.get(name) for st in stats)
+            row[f"{name}_max"] = _max(st.get(name) for st in stats)
+        counts = [r["contact_area_deciles"] for r in rs if r.get("contact_area_deciles")]
+        total = [sum(c[i] for c in counts) for i in range(10)]
+        row["area_deciles"] = [c / sum(total) for c in total] if sum(total) else None
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def stats_markdown(df: pd.DataFrame, label_keys: tuple[str, ...] = ("column",)) -> str:
+    """Mean / max of each statistic per row. Rows that share their statistics get one column each;
+    otherwise a last column lists the task statistics of each row by name."""
+    shared = [n for n in SHARED_STATS if any(n in names for names in df["statistics"])]
+    own = [[n for n in names if n not in SHARED_STATS] for names in df["statistics"]]
+    same = all(o == own[0] for o in own)
+    header = [*label_keys, "n", *(f"{n} (mean / max)" for n in shared)]
+    header += [f"{n} (mean / max)" for n in own[0]] if same else ["task statistics (mean / max)"]
+
+    def pair(r, n):
+        return f"{_num(r.get(f'{n}_mean'))} / {_num(r.get(f'{n}_max'))}"
+
+    rows = []
+    for (_, r), names in zip(df.iterrows(), own, strict=True):
+        row = [str(r[k]) for k in label_keys] + [str(int(r["n"]))]
+        row += [pair(r, n) for n in shared]
+        if same:
+            row += [pair(r, n) for n in names]
+        else:
+            row.append("; ".join(f"{n} {pair(r, n)}" for n in names) or "–")
+        rows.append(row)
+    return markdown_table(header, rows)
+
+
+def deciles_markdown(df: pd.DataFrame, label_keys: tuple[str, ...] = ("column",)) -> str:
+    """The contact-area decile shares per row (fractions of the contact steps)."""
+    rows = []
+    for _, r in df.iterrows():
+        shares = r["area_deciles"]
+        cells = [_num(v) for v in shares] if isinstance(shares, list) else ["–"] * 10
+        rows.append([*(str(r[k]) for k in label_keys), *cells])
+    return markdown_table([*label_keys, *DECILE_LABELS], rows)
+
+
 # -- formatting ------------------------------------------------------------------------------------
 def _num(v, digits: int = 2) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
@@ -281,8 +355,16 @@ def provenance_markdown(prov: dict[str, Any]) -> str:
     return "\n".join(f"- {k}: `{v}`" for k, v in items)
 
 
-def write_tables(out: Path, df: pd.DataFrame, agent: str, prov: dict[str, Any]) -> dict[str, Path]:
-    """table.md / table.csv / table.json and metrics.md / metrics.csv under ``out``."""
+def write_tables(
+    out: Path,
+    df: pd.DataFrame,
+    agent: str,
+    prov: dict[str, Any],
+    stats: pd.DataFrame | None = None,
+) -> dict[str, Path]:
+    """table.md / table.csv / table.json and metrics.md / metrics.csv under ``out``; with
+    ``stats`` (:func:`stats_table` per cell) metrics.md gets the episode statistics and the
+    contact-area deciles."""
     out = Path(out)
     files = {}
     md = [
@@ -335,6 +417,7 @@ def write_tables(out: Path, df: pd.DataFrame, agent: str, prov: dict[str, Any]) 
     files["metrics_md"].write_text(
         f"# Metrics: {agent}\n\n"
         + metrics_markdown(df)
+        + (_stats_sections(stats) if stats is not None and len(stats) else "")
         + "\n\n## Provenance\n\n"
         + provenance_markdown(prov)
         + "\n"
@@ -342,3 +425,16 @@ def write_tables(out: Path, df: pd.DataFrame, agent: str, prov: dict[str, Any]) 
     files["metrics_csv"] = out / "metrics.csv"
     files["metrics_csv"].write_text(comment + df.to_csv(index=False))
     return files
+
+
+def _stats_sections(stats: pd.DataFrame) -> str:
+    stats = stats.assign(
+        column=[column_name(t, s) for t, s in zip(stats["task"], stats["setting"], strict=True)]
+    )
+    return (
+        "\n\n## Episode statistics\n\nPer episode: the effective contact ratio, the peak pad "
+        "normal force (N) and the task's own statistics; mean and maximum over the cell.\n\n"
+        + stats_markdown(stats)
+        + "\n\n## Contact area\n\nShares of the contact steps by decile of the pad's contact "
+        "area.\n\n" + deciles_markdown(stats)
+    )
