@@ -3,7 +3,8 @@
 A task is one folder under ``tasks/`` (installed as ``vtbench.tasks.<folder>``) whose ``task.py``
 defines a ``Task`` subclass decorated with :func:`register_task`. ``import vtbench`` imports every
 such module and registers ``VT-<Name>-v<version>`` with Gymnasium; adding a folder edits nothing else.
-Folders starting with ``_`` (such as the copy-me template) are skipped.
+``tasks/probe`` is the copy-me template (task, expert, README; the top-level README's "Adding a
+task" walks through it). Folders starting with ``_`` are skipped.
 """
 
 from __future__ import annotations
