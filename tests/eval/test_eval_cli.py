@@ -63,6 +63,8 @@ def test_evaluate_writes_tables_figure_and_video(tmp_path, capsys):
         "1",
         "--max-episode-steps",
         "40",
+        "--env",
+        "placement_range_m=0.01",
         "--no-progress",
     ]
     assert main(argv) == 0
@@ -88,6 +90,11 @@ def test_evaluate_writes_tables_figure_and_video(tmp_path, capsys):
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) >= 15
     results = json.loads((out / "results.json").read_text())
     assert [r["video"] is not None for r in results["records"]] == [True, False, False]
+    for r in results["records"]:  # --env is an env kwarg of every episode; statistics recorded
+        assert r["env_kwargs"]["placement_range_m"] == 0.01
+        assert len(r["contact_area_deciles"]) == 10 and "max_lift_mm" in r["stats"]
+    metrics = (out / "metrics.md").read_text()
+    assert "## Episode statistics" in metrics and "max_lift_mm" in metrics
     # a second run into the same directory needs --resume or --overwrite
     assert main(argv) == 2
     assert "--resume" in capsys.readouterr().err
