@@ -61,7 +61,7 @@ def _runs(family: str, p: bool) -> tuple[Run, ...]:
     runs = [
         Run(
             "paper",
-            "The benchmark's protocol (the leaderboard's expert row)",
+            "The benchmark's protocol",
             ("--protocol", "paper", *task),
             ("success", "stats", "deciles"),
         )
@@ -202,21 +202,23 @@ def render_run(family: str, run: Run, doc: dict) -> list[str]:
     return lines
 
 
-def leaderboard_problems(family: str, doc: dict) -> list[str]:
-    """Where the paper run's cells differ from the leaderboard's expert row."""
+def leaderboard_problems(family: str, doc: dict) -> tuple[int, list[str]]:
+    """How many of the paper run's cells are leaderboard cells, and where they differ from the
+    leaderboard's expert row."""
     board = json.loads(LEADERBOARD.read_text())
     committed = {(c["task"], c["setting"]): c for c in board["table"]}
     items = [WorkItem.from_dict(r) for r in doc["records"]]
     columns = list(dict.fromkeys(i.cell for i in items))
-    problems = []
+    compared, problems = 0, []
     for c in cell_table(doc["records"], columns).to_dict(orient="records"):
         ref = committed.get((c["task"], c["setting"]))
         if ref is None:  # not a leaderboard cell (the probe)
             continue
+        compared += 1
         mine, theirs = (c["successes"], c["n"]), (ref["successes"], ref["n"])
         if mine != theirs:
             problems.append(f"{c['column']}: this run {mine}, {LEADERBOARD.name} {theirs}")
-    return problems
+    return compared, problems
 
 
 def render(family: str, runs: tuple[Run, ...]) -> list[str]:
@@ -241,8 +243,8 @@ def render(family: str, runs: tuple[Run, ...]) -> list[str]:
         doc = json.loads(path.read_text())
         lines += render_run(family, run, doc)
         if run.name == "paper":
-            problems += leaderboard_problems(family, doc)
-            if not problems:
+            compared, problems = leaderboard_problems(family, doc)
+            if compared and not problems:
                 lines += [
                     f"These cells equal the expert row of `leaderboard/{LEADERBOARD.parent.name}/"
                     f"{LEADERBOARD.name}`.",

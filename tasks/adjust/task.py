@@ -251,7 +251,6 @@ class AdjustTask(Task):
         self._held_steps = 0
         self._off_steps = 0
         self.max_rotation_deg = 0.0
-        self._peak_grip = 0.0
         self._rot_cache = (-1.0, (0.0, 0.0))
 
     # -- measurements ------------------------------------------------------------------------------
@@ -293,11 +292,9 @@ class AdjustTask(Task):
         turned = abs(rot_deg) >= ROTATION_GOAL_DEG
         rest = abs(math.degrees(rate)) < REST_RATE_DEG_S
         self._held_steps = self._held_steps + 1 if (turned and on[0] and on[1] and rest) else 0
-        grip = max(p.normal_force for p in scene.sensor.pads)
-        self._peak_grip = max(self._peak_grip, grip)
 
     def episode_stats(self):
-        return {"max_rotation_deg": self.max_rotation_deg, "peak_grip_force_n": self._peak_grip}
+        return {"max_rotation_deg": self.max_rotation_deg}
 
     def evaluate(self, model, data, scene):
         angle, rate = self.rotation(data)
