@@ -244,10 +244,13 @@ def render(family: str, runs: tuple[Run, ...]) -> list[str]:
         lines += render_run(family, run, doc)
         if run.name == "paper":
             compared, problems = leaderboard_problems(family, doc)
+            board = f"`leaderboard/{LEADERBOARD.parent.name}/{LEADERBOARD.name}`"
             if compared and not problems:
+                lines += [f"These cells equal the expert row of {board}.", ""]
+            elif problems:
+                text = "; ".join(problems)
                 lines += [
-                    f"These cells equal the expert row of `leaderboard/{LEADERBOARD.parent.name}/"
-                    f"{LEADERBOARD.name}`.",
+                    _wrap(f"**These cells differ from the expert row of {board}**: {text}."),
                     "",
                 ]
     lines.append(END)

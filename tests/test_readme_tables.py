@@ -75,6 +75,7 @@ def test_render_fills_the_section_and_checks_the_leaderboard(tmp_path, monkeypat
     (problem,) = readme_tables.render("grasp", runs)
     assert "Grasp O" in problem and "(1, 2)" in problem and "(2, 2)" in problem
     assert "These cells equal" not in readme.read_text()
+    assert "**These cells differ from the expert row" in readme.read_text()
 
 
 def test_unknown_family_lists_the_valid_ones():
