@@ -369,6 +369,8 @@ class AssemblyTask(Task):
         self._home_steps = 0
         self._jam_steps = 0
         self.watch.reset()
+        self._peak_port_force = 0.0
+        self._max_depth = 0.0
         self.port_force = np.zeros(3)
 
     # -- measurements ----------------------------------------------------------------------------
@@ -410,24 +412,41 @@ class AssemblyTask(Task):
         """Plug on port: the pads hold the plug throughout, so that is the task's contact."""
         return bool(np.linalg.norm(self.port_force) > 0.02)
 
-    def evaluate(self, model, data, scene):
-        L = self.obj.plug_length
+    def _home(self, data) -> bool:
         depth, lateral, tilt, _ = self.plug_state(data)
-        # Depth counts only while the pins are in their holes: a plug dropped beside the port
-        # is below the face too.
-        inside = np.abs(lateral).max() <= self.config.clearance_m + ALIGN_TOL
-        home = depth >= L - INSERT_TOL and np.abs(lateral).max() <= ALIGN_TOL and tilt <= TILT_TOL
+        L = self.obj.plug_length
+        return depth >= L - INSERT_TOL and np.abs(lateral).max() <= ALIGN_TOL and tilt <= TILT_TOL
+
+    def after_sensing(self, model, data, scene):
+        home = self._home(data)
         self._home_steps = self._home_steps + 1 if home else 0
         force = float(np.linalg.norm(self.port_force))
         self._jam_steps = (
             self._jam_steps + 1 if (force > self.config.jam_force_n and not home) else 0
         )
-        dropped = self.watch.update(scene.sensor.pads, self.body)
+        self.watch.update(scene.sensor.pads, self.body)
+        self._peak_port_force = max(self._peak_port_force, force)
+        self._max_depth = max(self._max_depth, self.plug_state(data)[0])
+
+    def episode_stats(self):
+        return {
+            "peak_port_force_n": self._peak_port_force,
+            "max_depth_fraction": self._max_depth / self.obj.plug_length,
+        }
+
+    def evaluate(self, model, data, scene):
+        L = self.obj.plug_length
+        depth, lateral, tilt, _ = self.plug_state(data)
+        home = self._home(data)
+        force = float(np.linalg.norm(self.port_force))
+        # Depth counts only while the pins are in their holes: a plug dropped beside the port
+        # is below the face too.
+        inside = np.abs(lateral).max() <= self.config.clearance_m + ALIGN_TOL
         fail = ""
         if self._jam_steps >= JAM_STEPS:
             fail = "jammed"
-        elif dropped and not home:
-            fail = dropped
+        elif self.watch.verdict and not home:
+            fail = self.watch.verdict
         return Evaluation(
             success=self._home_steps >= SUCCESS_STEPS and not fail,
             fail=fail,

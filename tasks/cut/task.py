@@ -365,7 +365,8 @@ class CutTask(Task):
         self._board_force = 0.0
         self._edge_speed = 0.0
         self._prev_edge = data.site_xpos[self.edge_site].copy()
-        self._slip = 0.0
+        self._max_slip = 0.0
+        self._peak_object_force = 0.0
 
     def _set_front(self, model, data) -> None:
         """Lowers the cut front's spring rest position to the current cut depth; moves the kerf.
@@ -419,30 +420,44 @@ class CutTask(Task):
             self._set_front(model, data)
         self._front_force, self._object_force, self._board_force = front, obj, board
 
-    def _knife_slip(self, data) -> float:
-        """Distance (m) the knife moved in the TCP frame since the first call (settled grasp)."""
+    def _knife_offset(self, data) -> np.ndarray:
+        """The knife's position relative to the TCP, in the TCP frame."""
         tcp_mat = data.site_xmat[self.tcp_site].reshape(3, 3)
-        offset = tcp_mat.T @ (data.xpos[self.knife_body] - data.site_xpos[self.tcp_site])
-        if self._grasp_offset is None:
-            self._grasp_offset = offset.copy()
-        return float(np.linalg.norm(offset - self._grasp_offset))
+        return tcp_mat.T @ (data.xpos[self.knife_body] - data.site_xpos[self.tcp_site])
+
+    def _knife_slip(self, data) -> float:
+        """How far (m) the knife moved in the hand since the grasp settled."""
+        return float(np.linalg.norm(self._knife_offset(data) - self._grasp_offset))
 
     def interaction_contact(self, model, data, scene):
         """Knife on the vegetable or the board: the pads hold the knife throughout."""
         return (self._front_force + self._object_force + self._board_force) > 0.05
 
+    def after_sensing(self, model, data, scene):
+        if self._grasp_offset is None:  # at reset, after the env's settle steps
+            self._grasp_offset = self._knife_offset(data).copy()
+        slip = self._knife_slip(data)
+        self.watch.update(scene.sensor.pads, self.knife_body, slip_m=slip)
+        self._max_slip = max(self._max_slip, slip)
+        self._peak_object_force = max(self._peak_object_force, self._object_force)
+
+    def episode_stats(self):
+        return {
+            "peak_object_force_n": self._peak_object_force,
+            "max_knife_slip_mm": self._max_slip * 1e3,
+            "cut_fraction": self.material.fraction,
+        }
+
     def evaluate(self, model, data, scene):
         slip = self._knife_slip(data)
-        dropped = self.watch.update(scene.sensor.pads, self.knife_body, slip_m=slip)
-        self._slip = slip
         m = self.material
         fail = ""
         if m.crushed:
             fail = "crushed"
         elif m.stuck:
             fail = "stuck"
-        elif dropped:
-            fail = dropped
+        elif self.watch.verdict:
+            fail = self.watch.verdict
         fraction = m.fraction
         success = (
             not fail
@@ -470,7 +485,7 @@ class CutTask(Task):
             "progress": evaluation.progress,
             "cutting": 0.05 * self.material.failed_last,
             "overload": -over,
-            "slip": -10.0 * self._slip,
+            "slip": -10.0 * evaluation.extra["knife_slip"],
             "success": 5.0 * float(evaluation.success),
         }
 

@@ -509,8 +509,9 @@ class WipeTask(Task):
         self._surface_contact = False
         self._surface_steps = 0
         self._slip = np.zeros(3)
+        self._max_slip = 0.0
         self._slip_angle = 0.0
-        self._prev_progress = 0.0
+        self._erased_before = 0.0
         self._rel_pos = np.zeros(3)
         self._step_count = 0
         self._ink_dirty = False
@@ -559,6 +560,7 @@ class WipeTask(Task):
                 data.geom_xpos[self.head_geom],
                 data.geom_xmat[self.head_geom].reshape(3, 3),
             )
+        self._erased_before = self.ink.erased_fraction  # the reward's gain is this step's
         self.ink.step(q, HEAD_HALF, force, self._compression)
         self._surface_contact = force > 0.05
         self._surface_steps += int(self._surface_contact)
@@ -600,9 +602,19 @@ class WipeTask(Task):
         """Sponge on the object: the pads hold the eraser throughout, so that is the contact."""
         return bool(self._surface_contact)
 
-    def evaluate(self, model, data, scene):
-        if self._grasp_ref is None:  # first call: after the env's settle steps
+    def after_sensing(self, model, data, scene):
+        if self._grasp_ref is None:  # at reset, after the env's settle steps
             self._grasp_ref = self._tool_in_hand(data)
+        self._max_slip = max(self._max_slip, _norm3(self._slip))
+
+    def episode_stats(self):
+        return {
+            "peak_surface_force_n": self._peak_force,
+            "max_tool_slip_mm": self._max_slip * 1e3,
+            "ink_removed": self.ink.ink_removed,
+        }
+
+    def evaluate(self, model, data, scene):
         frac = self.ink.erased_fraction
         return Evaluation(
             success=bool(frac >= self.config.success_fraction and not self._fail),
@@ -628,8 +640,7 @@ class WipeTask(Task):
         and the success bonus (the env adds its deformation and failure terms)."""
         lo, hi = self.obj.force_band
         f = self._force
-        gain = evaluation.progress - self._prev_progress
-        self._prev_progress = evaluation.progress
+        gain = evaluation.progress - self._erased_before
         return {
             "progress": evaluation.progress,
             "erase_gain": 20.0 * gain,

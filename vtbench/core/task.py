@@ -5,8 +5,9 @@ props to the scene, places them at reset, and judges the episode. Everything els
 sensors, cameras, perturbations, the 60 Hz loop, action checks) is the env's.
 
 A task's class docstring is its page: Description / Randomization / Success / Failure /
-Perturbations sections, the privileged layout's field names and the object table.
-``tasks/probe`` is the smallest complete task: copy its folder to start a new one.
+Perturbations sections, the privileged layout's field names and the object table. ``tasks/probe``
+is the smallest complete task and the template: copy its folder (task.py, expert.py, README.md)
+to start a new one.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ class Scene:
     the env refreshes after every control step's physics: a task's material model reads its
     contact forces there (``after_step`` runs after it is refreshed) instead of walking MuJoCo's
     contact list itself. ``sensor`` holds the pads' state as of the previous control step while
-    ``after_step`` runs (the sensor is updated after it).
+    ``after_step`` runs (the sensor is updated after it) and this step's from ``after_sensing`` on.
 
     ``changed_textures``: ids of textures whose pixels (``model.tex_data``) the task rewrote, e.g.
     marks that fade as they are wiped off. The env uploads them to its renderers before the next
@@ -129,9 +130,20 @@ class Task:
 
         The step's contact forces are in ``scene.contacts``
         (:class:`vtbench.sim.contacts.ContactForces`), e.g. ``scene.contacts.between(tool, work)``.
+        The tactile sensor has not been updated yet: ``scene.sensor`` is the previous step's.
+        """
+
+    def after_sensing(self, model, data, scene: Scene) -> None:
+        """Called once per control step after the tactile update, and once at reset after the
+        settle steps: per-step bookkeeping (hold and drop counters, peaks, latched failures).
+
+        It is the one place a task's judgement state advances, so ``evaluate`` and ``reward`` can
+        be pure reads, and what it reads of ``scene.sensor`` is this step's.
         """
 
     def evaluate(self, model, data, scene: Scene) -> Evaluation:
+        """The judgement of the current state; reads state and never changes it (the env may
+        call it more than once per step)."""
         raise NotImplementedError
 
     def interaction_contact(self, model, data, scene: Scene) -> bool:
@@ -145,8 +157,21 @@ class Task:
         return scene.sensor.in_contact
 
     def reward(self, model, data, scene: Scene, evaluation: Evaluation) -> dict[str, float]:
-        """Dense reward terms; the env sums them. Default: progress plus a success bonus."""
+        """Dense reward terms; the env sums them. Default: progress plus a success bonus.
+
+        Like ``evaluate`` a pure read: a term that needs the previous step's value keeps it in
+        ``after_step`` or ``after_sensing``."""
         return {"progress": evaluation.progress, "success": 5.0 * float(evaluation.success)}
+
+    def episode_stats(self) -> dict[str, float]:
+        """The family's statistics of the episode so far (peak task forces, slip, material
+        progress), kept up to date in ``after_step`` / ``after_sensing``.
+
+        The evaluation runner reads them when an episode ends into the record's ``stats`` and
+        averages each over a cell's episodes in the metric tables, beside the contact ratio, peak
+        pad force and contact-area deciles it records for every task. Names say their unit.
+        """
+        return {}
 
     def privileged(self, model, data) -> np.ndarray:
         """The privileged vector, laid out as ``privileged_layout`` (build it with its ``pack``)."""

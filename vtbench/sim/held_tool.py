@@ -157,14 +157,20 @@ class DropRule:
 
 
 class GripWatch:
-    """Applies a :class:`DropRule` once per control step; ``reset`` at every episode start."""
+    """Applies a :class:`DropRule` once per control step; ``reset`` at every episode start.
+
+    A task calls :meth:`update` from ``Task.after_sensing`` (after this step's pad read-out) and
+    its ``evaluate`` reads :attr:`verdict`, so evaluating twice counts nothing twice.
+    """
 
     def __init__(self, rule: DropRule):
         self.rule = rule
         self.lost_steps = 0
+        self.verdict = ""
 
     def reset(self) -> None:
         self.lost_steps = 0
+        self.verdict = ""
 
     def update(
         self, pads, tool_body: int, slip_m: float = 0.0, slip_rad: float = 0.0, away_m: float = 0.0
@@ -179,9 +185,11 @@ class GripWatch:
         touching = [p.in_contact and p.contact_body == tool_body for p in pads]
         lost = not any(touching) or slip_m > r.lost_slip_m
         self.lost_steps = self.lost_steps + 1 if lost else 0
-        if self.lost_steps >= r.steps or away_m > r.away_m:
-            return DROPPED
         gripped = all(touching) and min(p.normal_force for p in pads) > r.grip_min_n
-        if gripped and (slip_m > r.slip_m or slip_rad > r.slip_rad):
-            return SLIPPED
-        return ""
+        if self.lost_steps >= r.steps or away_m > r.away_m:
+            self.verdict = DROPPED
+        elif gripped and (slip_m > r.slip_m or slip_rad > r.slip_rad):
+            self.verdict = SLIPPED
+        else:
+            self.verdict = ""
+        return self.verdict
