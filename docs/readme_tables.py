@@ -5,14 +5,15 @@
     python docs/readme_tables.py wipe --render   # rewrite the tables from the finished runs only
 
 A family is every registered task whose README has the generated section; its runs (``_runs``)
-are the benchmark's ``paper`` protocol for the family (its cells are the expert row of the leaderboard, and the script checks that they equal
-``leaderboard/results/expert-paper.json``), and studies as env kwargs (``--env``) or protocols
-defined as data (``docs/protocols/*.json``). Every run is one ``vtbench evaluate --agent expert``
-command, written to ``runs/readme/<family>-<run>/``; the tables between the README's
-``<!-- readme-tables -->`` markers are rewritten from its results.json, each under the command
-that produced it. Episodes are pure functions of their work items, so ``--workers`` changes the
-wall time only. Exit status 1 when a leaderboard cell disagrees (rerun the leaderboard's expert
-row and ``vtbench leaderboard add`` it).
+are the benchmark's ``paper`` protocol, read from the leaderboard's expert row
+(``leaderboard/results/expert-paper.json``, made by ``vtbench evaluate --agent expert --protocol
+paper``), so that its cells are the leaderboard's by construction, and studies as env kwargs
+(``--env``) or protocols defined as data (``docs/protocols/*.json``). Every study is one
+``vtbench evaluate --agent expert`` command, written to ``runs/readme/<family>-<run>/``; the
+tables between the README's ``<!-- readme-tables -->`` markers are rewritten from its
+results.json, each under the command that produced it. Episodes are pure functions of their work
+items, so ``--workers`` changes the wall time only. Exit status 1 when the leaderboard's expert
+row lacks the family's episodes or their statistics (re-make it and ``vtbench leaderboard add``).
 """
 
 from __future__ import annotations
@@ -28,9 +29,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vtbench.eval.protocols import PROTOCOLS, SETTING_TITLES, WorkItem
+from vtbench.eval.protocols import PROTOCOLS, SETTING_TITLES
 from vtbench.eval.tables import (
-    cell_table,
     deciles_markdown,
     markdown_table,
     stats_markdown,
@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BEGIN, END = "<!-- readme-tables -->", "<!-- /readme-tables -->"
 LEADERBOARD = ROOT / "leaderboard" / "results" / "expert-paper.json"
 P_EVERY_OBJECT = "docs/protocols/p-every-object.json"
+PAPER = "paper"  # the run read from the leaderboard's expert row
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ def _runs(family: str, p: bool) -> tuple[Run, ...]:
     task = ("--tasks", family)
     runs = [
         Run(
-            "paper",
+            PAPER,
             "The benchmark's protocol",
             ("--protocol", "paper", *task),
             ("success", "stats", "deciles"),
@@ -81,6 +82,12 @@ def _runs(family: str, p: bool) -> tuple[Run, ...]:
             ("--protocol", "paper", *task, "--settings", "O", "--env", "embodiment=tacumi"),
         )
     )
+    # A protocol file for this family alone (docs/protocols/*.json) is one of its studies.
+    for path in sorted((ROOT / "docs" / "protocols").glob("*.json")):
+        proto = json.loads(path.read_text())
+        if proto["default_tasks"] == [family]:
+            args = ("--protocol", str(path.relative_to(ROOT)), *task)
+            runs.append(Run(proto["name"], proto["description"].capitalize(), args))
     for sensor in ("gelsight_mini", "tac3d"):
         runs.append(
             Run(
@@ -202,27 +209,20 @@ def render_run(family: str, run: Run, doc: dict) -> list[str]:
     return lines
 
 
-def leaderboard_problems(family: str, doc: dict) -> tuple[int, list[str]]:
-    """How many of the paper run's cells are leaderboard cells, and where they differ from the
-    leaderboard's expert row."""
+def leaderboard_paper_run(family: str) -> dict:
+    """The family's episodes of the leaderboard's expert row, as a results document."""
     board = json.loads(LEADERBOARD.read_text())
-    committed = {(c["task"], c["setting"]): c for c in board["table"]}
-    items = [WorkItem.from_dict(r) for r in doc["records"]]
-    columns = list(dict.fromkeys(i.cell for i in items))
-    compared, problems = 0, []
-    for c in cell_table(doc["records"], columns).to_dict(orient="records"):
-        ref = committed.get((c["task"], c["setting"]))
-        if ref is None:  # not a leaderboard cell (the probe)
-            continue
-        compared += 1
-        mine, theirs = (c["successes"], c["n"]), (ref["successes"], ref["n"])
-        if mine != theirs:
-            problems.append(f"{c['column']}: this run {mine}, {LEADERBOARD.name} {theirs}")
-    return compared, problems
+    records = [r for r in board["records"] if r["task"] == family]
+    if not records or any("contact_ratio" not in r for r in records):
+        raise SystemExit(
+            f"{LEADERBOARD} has no {family} episodes with per-episode statistics; re-make it "
+            f"(vtbench evaluate --agent expert --protocol paper, then vtbench leaderboard add)"
+        )
+    return {"complete": board.get("complete", False), "records": records}
 
 
 def render(family: str, runs: tuple[Run, ...]) -> list[str]:
-    """Rewrites the family README's generated section; returns leaderboard disagreements."""
+    """Rewrites the family README's generated section."""
     lines = [
         BEGIN,
         "",
@@ -234,25 +234,24 @@ def render(family: str, runs: tuple[Run, ...]) -> list[str]:
         ),
         "",
     ]
-    problems: list[str] = []
     for run in runs:
+        if run.name == PAPER:
+            doc = leaderboard_paper_run(family)
+            board = f"`leaderboard/{LEADERBOARD.parent.name}/{LEADERBOARD.name}`"
+            lines += render_run(family, run, doc)
+            lines += [
+                _wrap(
+                    f"These are the episodes of the leaderboard's expert row, {board} (the same "
+                    "work items as the command above)."
+                ),
+                "",
+            ]
+            continue
         path = out_dir(family, run) / "results.json"
         if not path.exists():
             print(f"{family}/{run.name}: no results yet ({path}); left out", file=sys.stderr)
             continue
-        doc = json.loads(path.read_text())
-        lines += render_run(family, run, doc)
-        if run.name == "paper":
-            compared, problems = leaderboard_problems(family, doc)
-            board = f"`leaderboard/{LEADERBOARD.parent.name}/{LEADERBOARD.name}`"
-            if compared and not problems:
-                lines += [f"These cells equal the expert row of {board}.", ""]
-            elif problems:
-                text = "; ".join(problems)
-                lines += [
-                    _wrap(f"**These cells differ from the expert row of {board}**: {text}."),
-                    "",
-                ]
+        lines += render_run(family, run, json.loads(path.read_text()))
     lines.append(END)
     readme = ROOT / "tasks" / family / "README.md"
     text = readme.read_text()
@@ -261,7 +260,6 @@ def render(family: str, runs: tuple[Run, ...]) -> list[str]:
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     readme.write_text(head + "\n".join(lines) + tail)
-    return problems
 
 
 def main(argv=None) -> int:
@@ -273,23 +271,19 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     wanted = set(args.runs.split(",")) if args.runs else None
     known = families()
-    failed = False
     for family in args.families or known:
         if family not in known:
             raise SystemExit(f"unknown family {family!r}; valid: {', '.join(known)}")
         if not args.render:
             total = 0.0
             for run in known[family]:
-                if wanted is None or run.name in wanted:
+                if run.name != PAPER and (wanted is None or run.name in wanted):
                     wall = evaluate(family, run, args.workers)
                     total += wall
                     print(f"{family}/{run.name}: {wall:.0f} s", flush=True)
             print(f"{family}: {total:.0f} s of evaluation", flush=True)
-        problems = render(family, known[family])
-        for p in problems:
-            print(f"{family}: leaderboard cell differs: {p}", file=sys.stderr)
-        failed |= bool(problems)
-    return 1 if failed else 0
+        render(family, known[family])
+    return 0
 
 
 if __name__ == "__main__":

@@ -49,33 +49,31 @@ def _record(setting, obj, success, trial):
     }
 
 
-def test_render_fills_the_section_and_checks_the_leaderboard(tmp_path, monkeypatch):
+def test_render_fills_the_section_from_the_leaderboard(tmp_path, monkeypatch):
     records = [_record("O", "grape", True, 0), _record("O", "grape", False, 1)]
     runs = readme_tables.families()["grasp"][:1]
-    out = tmp_path / "runs" / "readme" / "grasp-paper"
-    out.mkdir(parents=True)
-    (out / "results.json").write_text(json.dumps({"complete": True, "records": records}))
     readme = tmp_path / "tasks" / "grasp" / "README.md"
     readme.parent.mkdir(parents=True)
     readme.write_text(f"# Grasp\n\n{readme_tables.BEGIN}\nstale\n{readme_tables.END}\n\ntail\n")
     board = tmp_path / "expert-paper.json"
-    cell = {"task": "grasp", "setting": "O", "successes": 1, "n": 2}
-    board.write_text(json.dumps({"table": [cell]}))
+    other = {**_record("O", "cuboid", True, 0), "task": "adjust"}
+    board.write_text(json.dumps({"complete": True, "records": [*records, other]}))
     monkeypatch.setattr(readme_tables, "ROOT", tmp_path)
     monkeypatch.setattr(readme_tables, "LEADERBOARD", board)
 
-    assert readme_tables.render("grasp", runs) == []
+    readme_tables.render("grasp", runs)
     text = readme.read_text()
     assert "stale" not in text and text.endswith("\n\ntail\n")
     assert "vtbench evaluate --agent expert --protocol paper --tasks grasp" in text
     assert "| O | grape | default | 1/2 = 0.50 [0.09, 0.91] | 0.75 | crushed 1 |" in text
-    assert "max_slip_mm (mean / max)" in text and "These cells equal" in text
+    assert "cuboid" not in text  # another family's episodes stay out
+    assert "max_slip_mm (mean / max)" in text and "episodes of the leaderboard's expert row" in text
 
-    board.write_text(json.dumps({"table": [{**cell, "successes": 2}]}))
-    (problem,) = readme_tables.render("grasp", runs)
-    assert "Grasp O" in problem and "(1, 2)" in problem and "(2, 2)" in problem
-    assert "These cells equal" not in readme.read_text()
-    assert "**These cells differ from the expert row" in readme.read_text()
+    # A leaderboard row made before the per-episode statistics existed is refused.
+    del records[0]["contact_ratio"]
+    board.write_text(json.dumps({"complete": True, "records": records}))
+    with pytest.raises(SystemExit, match="re-make it"):
+        readme_tables.render("grasp", runs)
 
 
 def test_unknown_family_lists_the_valid_ones():
