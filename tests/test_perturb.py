@@ -91,7 +91,9 @@ def test_vertical_displacement_breaks_contact_of_a_grasp():
         contacts.append(info["contact"])
         if terminated or truncated:
             break
-    assert not contacts[-1], info
+    # The grasped indenter is torn out of the pads (an episode may then end in sensor damage
+    # when it comes back down between them).
+    assert not contacts[0], info
 
 
 def test_scheduled_perturbation_triggers_after_contact_and_is_reproducible():

@@ -194,6 +194,7 @@ def add_gripper(
             conaffinity=Collision.OBJECT,
             solref=list(config.backing_solref),
             solimp=list(config.backing_solimp),
+            condim=1,  # stops penetration only: the gel in front of it carries the friction
             priority=1,
         )
         mesh_name = f"{prefix}pad_{side}_plate"
