@@ -45,10 +45,10 @@ import torch
 from torch.utils.data import Dataset
 
 from vtbench.data import store
+from vtbench.learning.normalize import MinMaxNormalizer
 
 STATS_NAME = "norm_stats.json"
 STATS_VERSION = 1
-_EPS = 1e-8
 
 
 def split_of(relpath: str, test_fraction: float) -> str:
@@ -153,17 +153,11 @@ def load_or_compute_stats(
 
 
 class Normalizer:
-    """Applies (and inverts) the saved statistics."""
+    """Applies (and inverts) the saved statistics (min-max: :class:`MinMaxNormalizer`)."""
 
     def __init__(self, stats: dict[str, Any]):
         self.stats = stats
-        self._mm = {}
-        for key in ("action", "proprio"):
-            lo = np.asarray(stats[key]["min"], np.float32)
-            hi = np.asarray(stats[key]["max"], np.float32)
-            rng = hi - lo
-            const = rng < _EPS
-            self._mm[key] = (lo, np.where(const, 1.0, rng).astype(np.float32), const)
+        self._mm = {key: MinMaxNormalizer.from_stats(stats[key]) for key in ("action", "proprio")}
         self._ms = {
             k: (
                 np.asarray(v["mean"], np.float32),
@@ -174,13 +168,10 @@ class Normalizer:
         }
 
     def minmax(self, key: str, x: np.ndarray) -> np.ndarray:
-        lo, rng, const = self._mm[key]
-        y = 2.0 * (x - lo) / rng - 1.0
-        return np.where(const, 0.0, y).astype(np.float32)
+        return self._mm[key].normalize(np.asarray(x, np.float32))
 
     def unminmax(self, key: str, y: np.ndarray) -> np.ndarray:
-        lo, rng, const = self._mm[key]
-        return np.where(const, lo, (np.asarray(y) + 1.0) / 2.0 * rng + lo).astype(np.float32)
+        return self._mm[key].unnormalize(np.asarray(y, np.float32))
 
     def standardize(self, key: str, x: np.ndarray) -> np.ndarray:
         mean, std = self._ms[key]
