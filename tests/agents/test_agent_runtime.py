@@ -102,6 +102,27 @@ def test_full_chunk_execution_holds_the_last_action():
     assert actions[23, 6] == pytest.approx(0.0)  # -1 + 0.2 * 5
 
 
+def test_plans_exactly_every_four_steps_and_meets_the_chunk_at_its_knots():
+    """Over a long episode the plan steps are exactly 0, 4, 8, ...; executing a whole chunk, the
+    control step 4 i (i / 15 s after the plan) returns chunk[i] in all 7 dimensions, also for a
+    curved path with rotations about changing axes."""
+    agent = CountingPlanner()
+    run(agent, 61)
+    assert agent.plan_steps == list(range(0, 61, 4))
+    rng = np.random.default_rng(0)
+    chunk = rng.uniform(-0.8, 0.8, (6, 7))
+    chunk[:, 3:6] *= 0.6
+
+    class Fixed(ChunkedAgent):
+        def plan(self, window):
+            return chunk
+
+    fixed = Fixed(replan_every=24)
+    actions = run(fixed, 24)
+    assert fixed.plans == 1
+    np.testing.assert_allclose(actions[::4], chunk, atol=1e-6)
+
+
 def test_reset_restarts_the_schedule():
     agent = CountingPlanner()
     run(agent, 6)
