@@ -1,0 +1,35 @@
+"""The learning micro-benchmark runs and reports what it promises (no timing assertions)."""
+
+from __future__ import annotations
+
+import json
+
+from vtbench.learning import bench
+
+
+def test_bench_reports_sizes_and_costs(tmp_path, capsys):
+    out = bench.main(
+        [
+            "--width",
+            "8",
+            "--image-size",
+            "32",
+            "--down-dims",
+            "8,16",
+            "--repeats",
+            "1",
+            "--json",
+            str(tmp_path / "b.json"),
+        ]
+    )
+    assert json.loads((tmp_path / "b.json").read_text()) == json.loads(json.dumps(out))
+    assert out["image_encoder"]["input"] == [2, 3, 28, 28]
+    assert out["unet"]["cond_dim"] == 2 * (64 + 32)
+    assert out["unet"]["config"]["down_dims"] == (8, 16)
+    for ms in (
+        out["image_encoder"]["ms_per_window"],
+        out["unet"]["ms_per_denoising_step"],
+        out["ddim_plan"]["ms"],
+    ):
+        assert ms > 0
+    assert "DDIM plan      10 steps" in capsys.readouterr().out

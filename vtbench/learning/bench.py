@@ -1,0 +1,139 @@
+"""Parameters and one-thread CPU cost of the learning core's default sizes.
+
+``python -m vtbench.learning.bench`` builds the default image encoder, proprio MLP and U-Net and
+reports, at batch 1 on one thread: parameters, ms per image-encoder forward (one 2-frame
+observation window), ms per U-Net denoising step, and ms per DDIM plan (encode the window, then
+``--ddim-steps`` denoising steps of a ``--horizon``-action chunk). Medians over ``--repeats`` runs
+after a warm-up; a timing, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vtbench.learning.augment import center_crop, crop_size
+from vtbench.learning.config import DiffusionConfig, ImageEncoderConfig, MLPConfig, UNetConfig
+from vtbench.learning.diffusion import NoiseSchedule, ddim_sample
+from vtbench.learning.encoders import ProprioMLP, ResNetEncoder, encode_frames
+from vtbench.learning.unet import ConditionalUnet1D
+
+ACTION_DIM = 7
+PROPRIO_DIM = 10
+
+
+def _median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up: first-call allocations
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def params(module: torch.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+@torch.no_grad()
+def measure(
+    image: ImageEncoderConfig = ImageEncoderConfig(),
+    proprio: MLPConfig = MLPConfig(),
+    unet: UNetConfig = UNetConfig(),
+    frames: int = 2,
+    horizon: int = 6,
+    ddim_steps: int = 10,
+    repeats: int = 20,
+    threads: int = 1,
+) -> dict[str, Any]:
+    """The numbers of the module docstring, as a dict."""
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    encoder = ResNetEncoder(image).eval()
+    mlp = ProprioMLP(PROPRIO_DIM, proprio).eval()
+    cond_dim = frames * (encoder.out_dim + mlp.out_dim)
+    net = ConditionalUnet1D(ACTION_DIM, cond_dim, unet).eval()
+    schedule = NoiseSchedule(DiffusionConfig(inference_steps=ddim_steps))
+    side = crop_size(image.image_size, image.crop)
+    images = torch.rand(1, frames, image.in_channels, image.image_size, image.image_size)
+    state = torch.rand(1, frames, PROPRIO_DIM)
+
+    def encode():
+        crop = center_crop(images, side)
+        return torch.cat([encode_frames(encoder, crop, 3), encode_frames(mlp, state, 1)], -1)
+
+    cond = encode()
+    chunk = torch.randn(1, horizon, ACTION_DIM)
+    step = torch.tensor([50])
+    gen = torch.Generator().manual_seed(0)
+
+    def plan():
+        return ddim_sample(net, schedule, (1, horizon, ACTION_DIM), encode(), generator=gen)
+
+    return {
+        "threads": threads,
+        "image_encoder": {
+            "config": image.__dict__,
+            "params": params(encoder),
+            "input": [frames, image.in_channels, side, side],
+            "ms_per_window": _median_ms(lambda: encoder(center_crop(images[0], side)), repeats),
+        },
+        "proprio_mlp_params": params(mlp),
+        "unet": {
+            "config": unet.__dict__,
+            "params": params(net),
+            "cond_dim": cond_dim,
+            "horizon": horizon,
+            "ms_per_denoising_step": _median_ms(lambda: net(chunk, step, cond), repeats),
+        },
+        "ddim_plan": {"steps": ddim_steps, "ms": _median_ms(plan, repeats)},
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(prog="python -m vtbench.learning.bench", description=__doc__)
+    p.add_argument("--width", type=int, default=ImageEncoderConfig.width)
+    p.add_argument("--image-size", type=int, default=ImageEncoderConfig.image_size)
+    p.add_argument(
+        "--down-dims", default=",".join(map(str, UNetConfig.down_dims)), help="e.g. 32,64,128"
+    )
+    p.add_argument("--horizon", type=int, default=6)
+    p.add_argument("--ddim-steps", type=int, default=10)
+    p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--json", default="", help="also write the numbers to this file")
+    a = p.parse_args(argv)
+    out = measure(
+        image=ImageEncoderConfig(width=a.width, image_size=a.image_size),
+        unet=UNetConfig(down_dims=tuple(int(d) for d in a.down_dims.split(","))),
+        horizon=a.horizon,
+        ddim_steps=a.ddim_steps,
+        repeats=a.repeats,
+        threads=a.threads,
+    )
+    enc, net, plan = out["image_encoder"], out["unet"], out["ddim_plan"]
+    print(
+        f"image encoder  width {a.width}, {enc['input']} per window: {enc['params'] / 1e6:.2f}M "
+        f"params, {enc['ms_per_window']:.2f} ms"
+    )
+    print(
+        f"U-Net {a.down_dims}  horizon {a.horizon}, cond {net['cond_dim']}: "
+        f"{net['params'] / 1e6:.2f}M params, {net['ms_per_denoising_step']:.2f} ms per step"
+    )
+    print(f"DDIM plan      {plan['steps']} steps + encoding: {plan['ms']:.2f} ms")
+    if a.json:
+        path = Path(a.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+if __name__ == "__main__":
+    main()
