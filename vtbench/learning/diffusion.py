@@ -122,8 +122,8 @@ def ddim_sample(
     overrides the config's ``inference_steps``.
     """
     cfg = schedule.config
-    device = cond.device if cond is not None else torch.device("cpu")
     x = noise if noise is not None else torch.randn(shape, generator=generator)
+    device = cond.device if cond is not None else x.device
     x = x.to(device=device, dtype=torch.float32)
     abar = schedule.alphas_cumprod
     ks = schedule.inference_timesteps(steps)

@@ -192,6 +192,5 @@ def encode_frames(encoder: nn.Module, x: torch.Tensor, frame_dims: int) -> torch
     ``frame_dims`` is the number of trailing axes of one frame (3 for an image or a marker field,
     1 for a proprio vector); the leading axes are flattened into the batch and back.
     """
-    lead = x.shape[: x.ndim - frame_dims]
     feats = encoder(x.reshape(-1, *x.shape[x.ndim - frame_dims :]))
-    return feats.reshape(*lead[:1], -1)
+    return feats.reshape(x.shape[0], -1)
