@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
+from vtbench import atomic
 from vtbench.cli import main as cli
 from vtbench.data import episode_file, store, verify
 
@@ -158,6 +159,6 @@ def test_no_image_at_control_rate(probe_dataset):
 def test_tmp_names_are_ignored_by_readers(tmp_path):
     ep_dir = tmp_path / store.EPISODES_DIR
     ep_dir.mkdir()
-    (ep_dir / f"a.h5{episode_file.TMP_MARK}{os.getpid()}-00").write_bytes(b"partial")
+    (ep_dir / f"a.h5{atomic.TMP_MARK}{os.getpid()}-00").write_bytes(b"partial")
     assert store.episode_files(tmp_path) == []
     assert verify.verify_dataset(tmp_path).passed

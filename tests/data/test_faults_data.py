@@ -62,6 +62,11 @@ def test_dying_collection_worker_is_retried_once_then_recorded(tmp_path, monkeyp
     assert _slot_files(out) == EXPECTED
 
 
+# Enough episodes that the signal lands mid-collection on a loaded machine (4 could all finish
+# between two polls of a starved test process).
+SIGTERM_EPISODES = 6
+
+
 def _sigterm_mid_collection(out, workers: int):
     cmd = [
         sys.executable,
@@ -73,7 +78,7 @@ def _sigterm_mid_collection(out, workers: int):
         "--objects",
         "box,sphere",
         "--episodes",
-        "2",
+        str(SIGTERM_EPISODES),
         "--out",
         str(out),
         "--workers",
@@ -112,12 +117,15 @@ def test_sigterm_stops_collection_cleanly_and_rerun_completes(tmp_path):
     rc, err = _sigterm_mid_collection(out, workers=2)
     assert rc != 0 and "interrupted" in err and "run the same command again" in err, err[-2000:]
     partial = _slot_files(out)
-    assert 1 <= len(partial) < 4
+    total = 2 * SIGTERM_EPISODES
+    assert 1 <= len(partial) < total
     assert not store.temp_files(out)  # no partial episode file
     assert not (out / C.LOCK_NAME).exists()
     assert verify.verify_dataset(out).passed  # every file on disk is a whole episode
-    summary = C.collect(C.CollectConfig(out=str(out), **SMALL))
-    assert summary.already_done == len(partial) and summary.new == 4 - len(partial)
-    assert _slot_files(out) == EXPECTED
+    summary = C.collect(C.CollectConfig(out=str(out), **{**SMALL, "episodes": SIGTERM_EPISODES}))
+    assert summary.already_done == len(partial) and summary.new == total - len(partial)
+    assert _slot_files(out) == [
+        f"episodes/{o}/xarm7/{i:05d}.h5" for o in ("box", "sphere") for i in range(SIGTERM_EPISODES)
+    ]
     raw = [line for line in (out / store.INDEX_NAME).read_text().splitlines() if line]
-    assert len(raw) == 4
+    assert len(raw) == total

@@ -22,18 +22,16 @@ size than requested, naming both.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
-import os
 import pickle
-import secrets
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from vtbench.agents.registry import checkpoint_hash
+from vtbench.atomic import atomic_path, write_bytes_atomic
 
 FORMAT = 1
 SIDECAR_SUFFIX = ".sha256"
@@ -52,26 +50,12 @@ def sidecar_path(path: str | Path) -> Path:
     return path.with_name(path.name + SIDECAR_SUFFIX)
 
 
-def _write_atomic(path: Path, write) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 def write_sidecar(path: str | Path) -> Path:
     """(Re)writes the checksum sidecar of ``path`` from its current bytes."""
     path = Path(path)
     doc = {"file": path.name, "size": path.stat().st_size, "sha256": checkpoint_hash(path)}
     side = sidecar_path(path)
-    _write_atomic(side, lambda f: f.write((json.dumps(doc, sort_keys=True) + "\n").encode()))
+    write_bytes_atomic(side, (json.dumps(doc, sort_keys=True) + "\n").encode())
     return side
 
 
@@ -91,7 +75,8 @@ def save_checkpoint(
         raise TypeError(f"state_dict must be a dict, got {type(state_dict).__name__}")
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": FORMAT, "state_dict": state_dict, "meta": meta}
-    _write_atomic(path, lambda f: torch.save(payload, f))
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(payload, f)
     write_sidecar(path)
     return checkpoint_hash(path)
 

@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from vtbench import atomic
 from vtbench.data import episode_file, recorder, store
 from vtbench.eval.protocols import (
     P_DISTANCE_M,
@@ -453,7 +454,7 @@ def _pid_alive(pid: int) -> bool:
 def temp_file_pid(path: Path) -> int:
     """The pid in a temporary episode file's name (``<name>.tmp-<pid>-<token>``); 0 if none."""
     try:
-        return int(path.name.split(episode_file.TMP_MARK, 1)[1].split("-", 1)[0])
+        return int(path.name.split(atomic.TMP_MARK, 1)[1].split("-", 1)[0])
     except (IndexError, ValueError):
         return 0
 

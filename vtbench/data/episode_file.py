@@ -52,11 +52,8 @@ by :class:`vtbench.data.recorder.EpisodeRecorder`.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import os
-import secrets
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,10 +61,11 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.atomic import atomic_path, write_bytes_atomic
+
 FORMAT = "vtbench-episode"
 SCHEMA_VERSION = 1
 EPISODE_SUFFIX = ".h5"
-TMP_MARK = ".tmp-"
 
 # Root attributes stored as JSON text (decoded on read); the first ones every episode has.
 REQUIRED_JSON_ATTRS = (
@@ -194,34 +192,14 @@ def _chunk_rows(name: str) -> int:
     return 256
 
 
-def tmp_path_for(path: Path) -> Path:
-    return path.with_name(f"{path.name}{TMP_MARK}{os.getpid()}-{secrets.token_hex(4)}")
-
-
-def is_tmp(path: Path) -> bool:
-    return TMP_MARK in path.name
-
-
 def write_episode(path: str | Path, episode: Episode) -> Path:
     """Writes ``episode`` to ``path`` atomically (temporary file, fsync, rename, fsync folder)."""
     import h5py
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_path_for(path)
-    try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            _write_into(f, episode)
-            f.attrs["complete"] = True
-            f.flush()
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    _fsync_dir(path.parent)
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        _write_into(f, episode)
+        f.attrs["complete"] = True
     episode.path = path
     return path
 
@@ -255,25 +233,8 @@ def _write_into(f, episode: Episode) -> None:
             labels.attrs[k] = json.dumps(jsonable(v), sort_keys=True) if isinstance(v, dict) else v
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(fd)
-
-
 def write_json_atomic(path: str | Path, obj: Any) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_path_for(path)
-    tmp.write_text(json.dumps(jsonable(obj), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    write_bytes_atomic(path, (json.dumps(jsonable(obj), indent=2, sort_keys=True) + "\n").encode())
 
 
 # --------------------------------------------------------------------------------------------------

@@ -21,14 +21,12 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from vtbench.atomic import TMP_MARK, is_tmp, write_bytes_atomic
 from vtbench.data.episode_file import (
     EPISODE_SUFFIX,
     SCHEMA_VERSION,
-    TMP_MARK,
-    is_tmp,
     read_attrs,
     sha256_file,
-    tmp_path_for,
     write_json_atomic,
 )
 
@@ -115,10 +113,8 @@ def update_index(root: str | Path, paths: Iterable[str | Path]) -> list[dict[str
 
 
 def write_index(root: str | Path, entries: list[dict[str, Any]]) -> None:
-    root = Path(root)
-    tmp = tmp_path_for(root / INDEX_NAME)
-    tmp.write_text("".join(json.dumps(e, sort_keys=True) + "\n" for e in entries))
-    os.replace(tmp, root / INDEX_NAME)
+    text = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries)
+    write_bytes_atomic(Path(root) / INDEX_NAME, text.encode())
 
 
 def rebuild_index(root: str | Path, reuse: bool = True) -> list[dict[str, Any]]:
