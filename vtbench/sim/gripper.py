@@ -79,6 +79,10 @@ class GripperConfig:
     # contact MuJoCo resolves stably.
     backing_solref: tuple[float, float] = (2.0 / 600, 1.0)
     backing_solimp: tuple[float, ...] = (0.99, 0.999, 0.001, 0.5, 2.0)
+    # The backing stops short of the pad's edges by more than the gel is thick: a fingertip driven
+    # edge-first into something meets the gel's edge, as without it; the backing is there for
+    # loads pushed through the gel's face.
+    backing_inset_m: float = 0.003
     finger_mass_kg: float = 0.05
     hand_mass_kg: float = 0.5
     wrist_camera: WristCameraConfig = WristCameraConfig()
@@ -186,7 +190,11 @@ def add_gripper(
         pad.add_geom(
             name=f"{prefix}pad_{side}_backing",
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[length / 2, width / 2, LINK_HALF_THICKNESS_M],
+            size=[
+                length / 2 - config.backing_inset_m,
+                width / 2 - config.backing_inset_m,
+                LINK_HALF_THICKNESS_M,
+            ],
             pos=[0, 0, -gel - LINK_HALF_THICKNESS_M],
             mass=0.0,
             group=3,
@@ -194,7 +202,9 @@ def add_gripper(
             conaffinity=Collision.OBJECT,
             solref=list(config.backing_solref),
             solimp=list(config.backing_solimp),
-            condim=1,  # stops penetration only: the gel in front of it carries the friction
+            # The gel's friction: a load pressed through the gel still grips with it.
+            condim=4,
+            friction=list(config.pad_friction),
             priority=1,
         )
         mesh_name = f"{prefix}pad_{side}_plate"
