@@ -7,7 +7,8 @@
 A family is every registered task whose README has the generated section; its runs (``_runs``)
 are the benchmark's ``paper`` protocol, read from the leaderboard's expert row
 (``leaderboard/results/expert-paper.json``, made by ``vtbench evaluate --agent expert --protocol
-paper``), so that its cells are the leaderboard's by construction, and studies as env kwargs
+paper``) for the families it ranks, so that their cells are the leaderboard's by construction,
+and studies as env kwargs
 (``--env``) or protocols defined as data (``docs/protocols/*.json``). Every study is one
 ``vtbench evaluate --agent expert`` command, written to ``runs/readme/<family>-<run>/``; the
 tables between the README's ``<!-- readme-tables -->`` markers are rewritten from its
@@ -87,7 +88,8 @@ def _runs(family: str, p: bool) -> tuple[Run, ...]:
         proto = json.loads(path.read_text())
         if proto["default_tasks"] == [family]:
             args = ("--protocol", str(path.relative_to(ROOT)), *task)
-            runs.append(Run(proto["name"], proto["description"].capitalize(), args))
+            title = proto["description"][:1].upper() + proto["description"][1:]
+            runs.append(Run(proto["name"], title, args))
     for sensor in ("gelsight_mini", "tac3d"):
         runs.append(
             Run(
@@ -209,6 +211,12 @@ def render_run(family: str, run: Run, doc: dict) -> list[str]:
     return lines
 
 
+def from_leaderboard(family: str, run: Run) -> bool:
+    """The paper run of a family the leaderboard ranks is read from its expert row; a family
+    outside the paper's tasks (the probe) runs the command itself."""
+    return run.name == PAPER and family in PROTOCOLS[PAPER].default_tasks
+
+
 def leaderboard_paper_run(family: str) -> dict:
     """The family's episodes of the leaderboard's expert row, as a results document."""
     board = json.loads(LEADERBOARD.read_text())
@@ -235,7 +243,7 @@ def render(family: str, runs: tuple[Run, ...]) -> list[str]:
         "",
     ]
     for run in runs:
-        if run.name == PAPER:
+        if from_leaderboard(family, run):
             doc = leaderboard_paper_run(family)
             board = f"`leaderboard/{LEADERBOARD.parent.name}/{LEADERBOARD.name}`"
             lines += render_run(family, run, doc)
@@ -277,7 +285,7 @@ def main(argv=None) -> int:
         if not args.render:
             total = 0.0
             for run in known[family]:
-                if run.name != PAPER and (wanted is None or run.name in wanted):
+                if not from_leaderboard(family, run) and (wanted is None or run.name in wanted):
                     wall = evaluate(family, run, args.workers)
                     total += wall
                     print(f"{family}/{run.name}: {wall:.0f} s", flush=True)
