@@ -2,7 +2,7 @@
 
 import json
 
-import h5py  # noqa: F401  (a declared dependency: fail, never skip)
+import h5py  # a declared dependency: fail, never skip
 import numpy as np
 import pytest
 import torch
@@ -42,11 +42,61 @@ def test_window_shapes_and_rates(probe_dataset):
 
 def test_dataloader_batches(probe_dataset):
     ds = T.WindowDataset(probe_dataset, split=None)
-    ds[0]  # the parent holds an open file: forked workers must open their own
+    # Forked workers share the parent's in-memory episodes.
     loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True, num_workers=2)
     batch = next(iter(loader))
     assert batch["tactile_left"].shape == (4, 8, 35, 20, 3) and batch["action"].shape == (4, 6, 7)
     assert batch["action"].min() >= -1.0 and batch["action"].max() <= 1.0
+
+
+def hdf5_window(ds, idx):
+    """Window ``idx`` of ``ds`` read from its HDF5 file, the way the loader once read every window."""
+    i, t = ds.samples[idx]
+    n = ds.lengths[i]
+    out = {"episode": np.array(i), "anchor_step": np.array(t)}
+    with h5py.File(ds.files[i], "r") as f:
+
+        def at(key, steps):
+            rows = np.maximum(np.searchsorted(f["streams"][key]["step"][()], steps, "right") - 1, 0)
+            uniq, inverse = np.unique(rows, return_inverse=True)
+            return f["streams"][key]["data"][uniq][inverse]
+
+        vsteps, tsteps = ds.steps("visual", t, n), ds.steps("tactile", t, n)
+        psteps, asteps = ds.steps("proprio", t, n), ds.steps("action", t, n)
+        for key in ds.visual_keys:
+            if key in f["streams"]:
+                img = np.ascontiguousarray(at(key, vsteps).transpose(0, 3, 1, 2))
+                out[key] = img.astype(np.float32) / 255.0
+        for key in ds.tactile_keys:
+            if key in f["streams"]:
+                x = at(key, tsteps)
+                out[key] = x if ds.normalizer is None else ds.normalizer.standardize(key, x)
+        p = at(ds.proprio_key, psteps)
+        out[ds.proprio_key] = p if ds.normalizer is None else ds.normalizer.minmax("proprio", p)
+        uniq, inverse = np.unique(np.minimum(asteps, n - 1), return_inverse=True)
+        a = f["streams"]["action"]["data"][uniq][inverse]
+        out["action"] = a if ds.normalizer is None else ds.normalizer.minmax("action", a)
+        out["action_is_pad"] = asteps > n - 1
+        for name in ("out_of_band", "recovery"):
+            if name in f.get("labels", {}):
+                out[name] = f["labels"][name][()][tsteps].astype(np.bool_)
+    for name, steps in (("visual", vsteps), ("tactile", tsteps), ("proprio", psteps)):
+        out[f"{name}_steps"] = steps.astype(np.int64)
+    out["action_steps"] = asteps.astype(np.int64)
+    return out
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_windows_from_memory_match_hdf5_reads_bitwise(probe_dataset, normalize):
+    ds = T.WindowDataset(probe_dataset, split=None, normalize=normalize)
+    assert ds.episodes[0].streams["rgb_wrist"].data.dtype == np.uint8  # held compact
+    for idx in range(len(ds)):
+        got, want = ds[idx], hdf5_window(ds, idx)
+        assert got.keys() == want.keys()
+        for key, x in got.items():
+            y = np.asarray(want[key])
+            assert (x.numpy().dtype, x.shape) == (y.dtype, y.shape), key
+            assert x.numpy().tobytes() == y.tobytes(), (idx, key)
 
 
 def test_normalisation_stats_saved_and_reused(dataset_copy, monkeypatch):

@@ -294,7 +294,7 @@ def load_episode(
 
 
 class EpisodeFile:
-    """Lazy, sliceable access to one episode file (for training loaders): keeps the file open."""
+    """Lazy, sliceable access to one episode file (for passes that read a few windows of each)."""
 
     def __init__(self, path: str | Path):
         import h5py
@@ -328,11 +328,6 @@ class EpisodeFile:
 
     def at(self, name: str, steps) -> np.ndarray:
         return self.read(name, self.index_at(name, steps))
-
-    def label(self, name: str) -> np.ndarray | None:
-        if "labels" in self.file and name in self.file["labels"]:
-            return self.file["labels"][name][()]
-        return None
 
     def close(self) -> None:
         self.file.close()

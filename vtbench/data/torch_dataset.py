@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -184,7 +183,26 @@ class Normalizer:
 class WindowDataset(Dataset):
     """A ``torch.utils.data.Dataset`` of multi-rate training windows (see the module docstring).
 
-    Files are opened lazily in each DataLoader worker (h5py handles do not survive pickling).
+    Every episode's window streams (``visual_keys``, ``tactile_keys``, ``proprio_key``,
+    ``action``) and its labels are read once, at construction, into memory in the dtypes the file
+    stores (camera frames stay uint8 and become float only per sample; tactile fields stay as
+    stored), and every sample is cut from there: opening an HDF5 file per window cost 5-32 ms,
+    most of it in decompressing whole chunks for a few rows. Loading at construction rather than on
+    first touch per episode: the DataLoader's forked workers then share the parent's arrays
+    (copy-on-write) instead of each decompressing every episode its shuffled indices reach, and an
+    unreadable file fails before training starts rather than mid-epoch.
+
+    Memory: about 20 kB per control step with a 64 px camera, 17 kB of it the two float32 tactile
+    fields (35 x 20 x 3 each); a 150-episode grasp set of ~220 steps each holds about 0.7 GB.
+
+    Measured (one thread; construction with ``norm_stats.json`` already written, then ``ds[i]`` for
+    every window, split=None), before -> after::
+
+        vtbench collect --task probe --objects box --episodes 8 --image-size 64 --out runs/probe64
+        vtbench collect --task grasp --episodes 2 --image-size 64 --out runs/grasp64
+
+        probe, 8 episodes, 330 windows:  0.04 s + 2.3-2.5 s (7 ms / window) -> 0.18 s + 0.21 s
+        grasp, 10 episodes, 556 windows: 0.03 s + 2.8 s (5 ms / window)     -> 0.36 s + 0.51 s
     """
 
     def __init__(
@@ -217,7 +235,9 @@ class WindowDataset(Dataset):
             "proprio": proprio_samples,
             "action": action_chunk,
         }
-        first = episode_file.read_attrs(self.files[0])
+        streams = (*self.visual_keys, *self.tactile_keys, proprio_key, "action")
+        self.episodes = [episode_file.load_episode(p, streams, state=False) for p in self.files]
+        first = self.episodes[0].attrs
         self.control_hz = float(first["control_hz"])
         self.camera_every = int(first["camera_every"])
         self.strides = {
@@ -228,13 +248,11 @@ class WindowDataset(Dataset):
         }
         self.samples: list[tuple[int, int]] = []
         self.lengths = []
-        for i, path in enumerate(self.files):
-            attrs = first if i == 0 else episode_file.read_attrs(path)
-            n = int(attrs["n_steps"])
-            if int(attrs["camera_every"]) != self.camera_every:
-                raise ValueError(f"{path}: camera period differs from the first episode's")
-            self.lengths.append(n)
-            self.samples.extend((i, t) for t in range(0, n, self.camera_every))
+        for i, ep in enumerate(self.episodes):
+            if int(ep.attrs["camera_every"]) != self.camera_every:
+                raise ValueError(f"{ep.path}: camera period differs from the first episode's")
+            self.lengths.append(ep.n_steps)
+            self.samples.extend((i, t) for t in range(0, ep.n_steps, self.camera_every))
         self.normalize = normalize
         self.stats, self.stats_source = None, None
         self.normalizer = None
@@ -243,27 +261,9 @@ class WindowDataset(Dataset):
                 self.root, test_fraction, stats_path, self.tactile_keys
             )
             self.normalizer = Normalizer(self.stats)
-        self._open: dict[int, episode_file.EpisodeFile] = {}
-        self._pid = os.getpid()
 
     def __len__(self) -> int:
         return len(self.samples)
-
-    def __getstate__(self):
-        d = dict(self.__dict__)
-        d["_open"] = {}
-        return d
-
-    def _file(self, i: int) -> episode_file.EpisodeFile:
-        if os.getpid() != self._pid:
-            # A forked DataLoader worker inherited the parent's handles: HDF5 file handles must not
-            # be shared across processes, so this worker opens its own (the inherited ones are
-            # left to the parent).
-            self._open, self._pid = {}, os.getpid()
-        f = self._open.get(i)
-        if f is None:
-            f = self._open[i] = episode_file.EpisodeFile(self.files[i])
-        return f
 
     def steps(self, stream: str, t: int, n_steps: int) -> np.ndarray:
         """Control steps of the window entries of ``stream`` anchored at step ``t``."""
@@ -274,38 +274,38 @@ class WindowDataset(Dataset):
 
     def __getitem__(self, idx: int) -> dict[str, Any]:
         i, t = self.samples[idx]
-        ef = self._file(i)
+        ep = self.episodes[i]
         n = self.lengths[i]
         out: dict[str, Any] = {"episode": torch.tensor(i), "anchor_step": torch.tensor(t)}
         vsteps = self.steps("visual", t, n)
         for key in self.visual_keys:
-            if ef.has(key):
-                img = ef.at(key, vsteps)
+            if key in ep.streams:
+                img = ep.streams[key].at(vsteps)
                 if img.ndim == 4:  # (V, H, W, C) -> (V, C, H, W)
                     img = np.ascontiguousarray(img.transpose(0, 3, 1, 2))
                 x = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img
                 out[key] = torch.from_numpy(np.ascontiguousarray(x))
         tsteps = self.steps("tactile", t, n)
         for key in self.tactile_keys:
-            if ef.has(key):
-                x = ef.at(key, tsteps)
+            if key in ep.streams:
+                x = ep.streams[key].at(tsteps)
                 if self.normalizer is not None:
                     x = self.normalizer.standardize(key, x)
                 out[key] = torch.from_numpy(np.ascontiguousarray(x))
         psteps = self.steps("proprio", t, n)
-        p = ef.at(self.proprio_key, psteps)
+        p = ep.streams[self.proprio_key].at(psteps)
         if self.normalizer is not None:
             p = self.normalizer.minmax("proprio", p)
         out[self.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))
         asteps = self.steps("action", t, n)
         pad = asteps > n - 1
-        a = ef.read("action", np.minimum(asteps, n - 1))
+        a = ep.streams["action"].data[np.minimum(asteps, n - 1)]
         if self.normalizer is not None:
             a = self.normalizer.minmax("action", a)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))
         out["action_is_pad"] = torch.from_numpy(pad)
         for name in ("out_of_band", "recovery"):
-            lab = ef.label(name)
+            lab = ep.labels.get(name)
             if lab is not None:
                 out[name] = torch.from_numpy(lab[tsteps].astype(np.bool_))
         out["visual_steps"] = torch.from_numpy(vsteps.astype(np.int64))
@@ -313,8 +313,3 @@ class WindowDataset(Dataset):
         out["proprio_steps"] = torch.from_numpy(psteps.astype(np.int64))
         out["action_steps"] = torch.from_numpy(asteps.astype(np.int64))
         return out
-
-    def close(self) -> None:
-        for f in self._open.values():
-            f.close()
-        self._open.clear()
