@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vtbench.workers import single_thread
+
 OBS_MODES = ("state", "tactile", "rgb_tactile", "all")
 
 
@@ -72,10 +74,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _pin_threads() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    single_thread()
     try:
-        import torch
+        import torch  # agents timed later import it: pin it now
 
         torch.set_num_threads(1)
     except ImportError:

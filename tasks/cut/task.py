@@ -365,6 +365,7 @@ class CutTask(Task):
         self._board_force = 0.0
         self._edge_speed = 0.0
         self._prev_edge = data.site_xpos[self.edge_site].copy()
+        self._slip = 0.0
         self._max_slip = 0.0
         self._peak_object_force = 0.0
 
@@ -436,7 +437,7 @@ class CutTask(Task):
     def after_sensing(self, model, data, scene):
         if self._grasp_offset is None:  # at reset, after the env's settle steps
             self._grasp_offset = self._knife_offset(data).copy()
-        slip = self._knife_slip(data)
+        self._slip = slip = self._knife_slip(data)
         self.watch.update(scene.sensor.pads, self.knife_body, slip_m=slip)
         self._max_slip = max(self._max_slip, slip)
         self._peak_object_force = max(self._peak_object_force, self._object_force)
@@ -449,7 +450,7 @@ class CutTask(Task):
         }
 
     def evaluate(self, model, data, scene):
-        slip = self._knife_slip(data)
+        slip = self._slip  # measured in after_sensing, this step
         m = self.material
         fail = ""
         if m.crushed:
