@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "vtbench.data.cli",
     "vtbench.bench",
     "vtbench.sim.wrist",
+    "vtbench.learning.cli",
 )
 
 

@@ -34,7 +34,7 @@ class ImageEncoderConfig:
     groups: int = 8  # GroupNorm groups (EMA and BatchNorm statistics do not mix)
     keypoints: int = 32  # spatial-softmax keypoints (Diffusion Policy: 32)
     out_dim: int = 64  # linear projection of the 2 * keypoints coordinates
-    image_size: int = 64  # square input side after cropping
+    image_size: int = 64  # square camera image side; the encoder sees a crop of `crop` of it
     crop: float = 0.875  # random-crop side as a fraction of the image (DP: 84 of 96)
 
 

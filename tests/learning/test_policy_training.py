@@ -1,0 +1,201 @@
+"""The diffusion-policy path end to end on a tiny model: training, resume, checkpoints, running."""
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from vtbench.agents.checkpoint import CheckpointError, CheckpointMismatchError
+from vtbench.agents.protocol import episode_spec
+from vtbench.agents.runtime import ObservationHistory
+from vtbench.data.episode_file import load_episode
+from vtbench.data.torch_dataset import WindowDataset
+from vtbench.learning.agent import DiffusionPolicyAgent
+from vtbench.learning.config import (
+    ImageEncoderConfig,
+    MLPConfig,
+    PCAConfig,
+    UNetConfig,
+)
+from vtbench.learning.policy import (
+    DiffusionPolicy,
+    DiffusionPolicyConfig,
+    ObservationConfig,
+    ObservationShapes,
+    window_to_batch,
+)
+from vtbench.learning.trainer import STATE_NAME, TrainConfig, Trainer
+
+TINY = DiffusionPolicyConfig(
+    observation=ObservationConfig(tactile_keys=("tactile_left", "tactile_right")),
+    image=ImageEncoderConfig(width=8, blocks=(1, 1), keypoints=8, out_dim=16, image_size=32),
+    pca=PCAConfig(components=4),
+    proprio=MLPConfig(hidden=(16,), out_dim=8),
+    unet=UNetConfig(down_dims=(16, 32), step_embed_dim=16),
+)
+
+
+class TinyAgent(DiffusionPolicyAgent):
+    """A tiny diffusion policy for the tests."""
+
+    name = "tiny"
+    policy_config = TINY
+    train_config = TrainConfig(
+        steps=20, batch_size=8, checkpoint_every=10, eval_every=10, eval_windows=8
+    )
+
+
+def train(data, out, **kw):
+    with pytest.warns(UserWarning, match="no held-out"):
+        return TinyAgent.train("probe", data, out, progress=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def trained(probe_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny_run")
+    summary = train(probe_dataset, out)
+    return out, summary
+
+
+def test_training_writes_curves_model_and_held_out_error(trained):
+    out, summary = trained
+    for name in ("state.pt", "model.pt", "model.pt.sha256", "loss.csv", "loss.png", "eval.csv"):
+        assert (out / name).is_file(), name
+    assert summary["steps"] == 20
+    rows = (out / "eval.csv").read_text().splitlines()
+    assert rows[0] == "step,dim,rmse,spread"
+    assert {r.split(",")[1] for r in rows[1:]} == {"x", "y", "z", "roll", "pitch", "yaw", "gripper"}
+    assert len((out / "loss.csv").read_text().splitlines()) == 21
+
+
+def test_same_seed_gives_the_same_first_losses(probe_dataset, tmp_path):
+    a = train(probe_dataset, tmp_path / "a")
+    b = train(probe_dataset, tmp_path / "b")
+    la = (tmp_path / "a" / "loss.csv").read_text()
+    assert la == (tmp_path / "b" / "loss.csv").read_text()
+    c = train(probe_dataset, tmp_path / "c", seed=1)
+    assert (tmp_path / "c" / "loss.csv").read_text() != la
+    assert a["final_loss"] == b["final_loss"] != c["final_loss"]
+
+
+def test_interrupted_training_resumes_to_the_same_weights(probe_dataset, trained, monkeypatch):
+    out_full, _ = trained
+    out = out_full.parent / "interrupted"
+    original = Trainer.train_step
+
+    def stop_at_13(self):
+        if self.step == 13:
+            raise KeyboardInterrupt("signal 15")
+        return original(self)
+
+    monkeypatch.setattr(Trainer, "train_step", stop_at_13)
+    with pytest.raises(KeyboardInterrupt):
+        train(probe_dataset, out)
+    monkeypatch.setattr(Trainer, "train_step", original)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(probe_dataset, out)
+    summary = train(probe_dataset, out, resume=True)
+    assert summary["steps"] == 20
+    assert (out / "loss.csv").read_text() == (out_full / "loss.csv").read_text()
+    a = torch.load(out / STATE_NAME, weights_only=True)["state_dict"]["ema"]
+    b = torch.load(out_full / STATE_NAME, weights_only=True)["state_dict"]["ema"]
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_runtime_window_becomes_exactly_the_training_sample(probe_dataset):
+    keys = TINY.observation
+    ds = WindowDataset(probe_dataset, None, tactile_keys=keys.tactile_keys)
+    ep = load_episode(ds.files[0], state=False)
+    history = ObservationHistory(visual_stride=ds.camera_every)
+    anchor = 3 * ds.camera_every
+    for step in range(anchor + 1):
+        history.push({k: ep.streams[k].at(step) for k in keys.keys})
+    batch = window_to_batch(history.window(), keys, ds.normalizer)
+    sample = ds[next(i for i, s in enumerate(ds.samples) if s == (0, anchor))]
+    for key in keys.keys:
+        assert torch.equal(batch[key][0], sample[key]), key
+
+
+def make_env(**kw):
+    return gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=32, **kw)
+
+
+def run_actions(agent, env, seed, steps=12):
+    obs, _ = env.reset(seed=seed)
+    agent.reset(episode_spec(env), seed)
+    actions = []
+    for _ in range(steps):
+        a = agent.act(obs)
+        actions.append(a)
+        obs, *_ = env.step(a)
+    return np.stack(actions)
+
+
+def test_evaluating_a_checkpoint_is_deterministic(trained):
+    out, _ = trained
+    agent = TinyAgent(checkpoint=out / "model.pt")
+    assert agent.env_kwargs == {"obs_mode": "rgb_tactile", "image_size": 32}
+    assert set(agent.features) == {"rgb_wrist", "tactile_left", "tactile_right", "proprio"}
+    env = make_env()
+    first = run_actions(agent, env, 7)
+    assert np.array_equal(first, run_actions(TinyAgent(checkpoint=out / "model.pt"), env, 7))
+    assert not np.array_equal(first, run_actions(agent, env, 8))
+    assert agent.plans == 3  # 12 control steps, one plan every 4
+    env.close()
+
+
+def test_a_checkpoint_for_another_sensor_or_family_is_refused_at_reset(trained):
+    out, _ = trained
+    agent = TinyAgent(checkpoint=out / "model.pt")
+    env = make_env(sensor="gelsight_mini")
+    with pytest.raises(
+        CheckpointMismatchError, match=r"sensor 'xense' \(requested 'gelsight_mini'\)"
+    ):
+        agent.reset(episode_spec(env), 0)
+    env.close()
+    env = gym.make("VT-Grasp-v0", obs_mode="rgb_tactile", image_size=32)
+    with pytest.raises(CheckpointMismatchError, match="no checkpoint for task family 'grasp'"):
+        agent.reset(episode_spec(env), 0)
+    env.close()
+
+
+def test_a_truncated_or_foreign_checkpoint_names_the_file(trained, tmp_path):
+    out, _ = trained
+    bad = tmp_path / "model.pt"
+    data = (out / "model.pt").read_bytes()
+    bad.write_bytes(data[: len(data) // 2])
+    (tmp_path / "model.pt.sha256").write_bytes((out / "model.pt.sha256").read_bytes())
+    with pytest.raises(CheckpointError, match=f"{bad}.*truncated"):
+        TinyAgent(checkpoint=bad)
+    with pytest.raises(CheckpointError, match="not a model checkpoint"):
+        TinyAgent(checkpoint=out / STATE_NAME)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        TinyAgent(checkpoint=tmp_path / "missing.pt")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"no \*\.pt checkpoints"):
+        TinyAgent(checkpoint=tmp_path / "empty")
+
+
+def test_tactile_reaches_the_action_only_when_configured():
+    """DP+tactile's claim: the tactile window changes the planned chunk; DP's ignores it."""
+    shapes = ObservationShapes(image_size=32)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    batch = {
+        "rgb_wrist": torch.rand(1, 2, 3, 32, 32),
+        "tactile_left": torch.from_numpy(rng.normal(size=(1, 8, 35, 20, 3)).astype(np.float32)),
+        "tactile_right": torch.from_numpy(rng.normal(size=(1, 8, 35, 20, 3)).astype(np.float32)),
+        "proprio": torch.rand(1, 2, 10),
+    }
+    pressed = {**batch, "tactile_left": batch["tactile_left"] + 3.0}
+    frames = {k: rng.normal(size=(64, 35, 20, 3)) for k in ("tactile_left", "tactile_right")}
+    vision_only = dataclasses.replace(TINY, observation=ObservationConfig())
+    for config, sees_touch in ((TINY, True), (vision_only, False)):
+        policy = DiffusionPolicy(config, shapes).eval()
+        policy.fit(frames)
+        a = policy.sample(batch, torch.Generator().manual_seed(1))
+        b = policy.sample(pressed, torch.Generator().manual_seed(1))
+        assert (not torch.equal(a, b)) == sees_touch

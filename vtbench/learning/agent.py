@@ -1,0 +1,315 @@
+"""A chunked agent that runs trained :class:`DiffusionPolicy` checkpoints, one per task family.
+
+An agent folder (``baselines/dp``, ``baselines/dp_tactile``, ...) subclasses
+:class:`DiffusionPolicyAgent` with its name, its :class:`DiffusionPolicyConfig` and
+:class:`TrainConfig`, and ``AGENT = ThatClass``; this module does the rest:
+
+* **running**: the ``checkpoint`` option is one model checkpoint or a directory of them named
+  ``<family>.pt`` (default: the folder's committed ``checkpoints/``). Every file is verified and
+  loaded at construction; at reset the family's model is picked and checked against the episode's
+  sensor, embodiment and image size (:func:`vtbench.agents.checkpoint.check_compatible`, which
+  names both values when they differ). Every 4 control steps (15 Hz) :meth:`plan` turns the
+  observation window into the training inputs (:func:`window_to_batch`, the dataset's
+  normalisation), samples a chunk of 6 actions by DDIM from noise seeded by (episode seed, plan
+  index), and un-normalises it; :class:`ChunkedAgent` interpolates it to 60 Hz;
+* **training**: :meth:`DiffusionPolicyAgent.train` builds the train / held-out window datasets of
+  one family's demonstration set, the policy (fitting its PCA tactile encoders on the training
+  frames), and runs :class:`vtbench.learning.trainer.Trainer`; ``vtbench train`` calls it.
+
+Torch runs on one thread per process (evaluation workers are processes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import warnings
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from vtbench.agents.checkpoint import (
+    CheckpointError,
+    CheckpointMismatchError,
+    TrainingContext,
+    check_compatible,
+    load_model_checkpoint,
+)
+from vtbench.agents.runtime import ChunkedAgent
+from vtbench.learning.config import config_from_dict
+from vtbench.learning.policy import (
+    PCA_FIT_FRAMES,
+    DiffusionPolicy,
+    DiffusionPolicyConfig,
+    ObservationShapes,
+    window_to_batch,
+)
+from vtbench.learning.trainer import MODEL_NAME, TrainConfig, Trainer
+
+CHECKPOINT_SUFFIX = ".pt"
+
+
+class LoadedPolicy:
+    """One checkpoint's policy (EMA weights, eval mode), normaliser and training context."""
+
+    def __init__(self, path: Path):
+        from vtbench.data.torch_dataset import Normalizer
+
+        self.checkpoint = load_model_checkpoint(path)
+        configs = self.checkpoint.configs
+        try:
+            self.config = config_from_dict(DiffusionPolicyConfig, configs["policy"])
+            self.shapes = config_from_dict(ObservationShapes, configs["shapes"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(
+                f"checkpoint {path} is not a diffusion-policy checkpoint: {exc!r}"
+            ) from exc
+        self.policy = DiffusionPolicy(self.config, self.shapes)
+        self.policy.load_state_dict(self.checkpoint.state_dict)
+        self.policy.eval().requires_grad_(False)
+        self.normalizer = Normalizer(self.checkpoint.normalizer)
+
+    @property
+    def context(self) -> TrainingContext:
+        return self.checkpoint.context
+
+
+def checkpoint_files(checkpoint: str | Path) -> list[Path]:
+    path = Path(checkpoint)
+    if path.is_dir():
+        files = sorted(path.glob(f"*{CHECKPOINT_SUFFIX}"))
+        if not files:
+            raise FileNotFoundError(f"no *{CHECKPOINT_SUFFIX} checkpoints in {path}")
+        return files
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    return [path]
+
+
+class DiffusionPolicyAgent(ChunkedAgent):
+    """Base of the diffusion-policy agents; see the module docstring."""
+
+    name: ClassVar[str] = ""
+    policy_config: ClassVar[DiffusionPolicyConfig] = DiffusionPolicyConfig()
+    train_config: ClassVar[TrainConfig] = TrainConfig()
+    checkpoint_dir: ClassVar[Path | None] = None  # the agent folder's committed checkpoints
+
+    def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
+        obs = self.policy_config.observation
+        super().__init__(
+            chunk_hz=15.0,
+            replan_every=4,
+            visual_frames=obs.visual_frames,
+            tactile_frames=obs.tactile_frames,
+            proprio_samples=obs.proprio_samples,
+        )
+        torch.set_num_threads(1)
+        source = checkpoint if checkpoint is not None else self.checkpoint_dir
+        if source is None:
+            raise ValueError(f"agent {self.name!r} needs a checkpoint (file or directory)")
+        self.checkpoint_given = checkpoint
+        self.checkpoint_source = Path(source)
+        self.models: dict[str, LoadedPolicy] = {}
+        for path in checkpoint_files(self.checkpoint_source):
+            loaded = LoadedPolicy(path)
+            families = loaded.context.family
+            for fam in families if isinstance(families, tuple) else (families,):
+                self.models.setdefault(fam, loaded)
+        sizes = {m.shapes.image_size for m in self.models.values()}
+        if len(sizes) > 1:
+            raise CheckpointError(
+                f"the checkpoints in {self.checkpoint_source} were trained on different image "
+                f"sizes {sorted(sizes)}; an agent runs one camera size"
+            )
+        keys = dict.fromkeys(k for m in self.models.values() for k in m.config.observation.keys)
+        self.features = tuple(keys)
+        self.env_kwargs = {"obs_mode": "rgb_tactile", "image_size": sizes.pop()}
+        self.inference_steps = inference_steps
+        self.active: LoadedPolicy | None = None
+
+    @property
+    def default_checkpoint(self) -> Path | None:
+        """The checkpoints run when none is given (the runner records their sha256)."""
+        return self.checkpoint_source if self.checkpoint_given is None else None
+
+    def training_provenance(self) -> dict[str, Any]:
+        """Per family: the checkpoint file's name and sha256, and what trained it."""
+        out = {}
+        for fam, m in sorted(self.models.items()):
+            ck = m.checkpoint
+            out[fam] = {
+                "file": ck.path.name,
+                "sha256": ck.sha256,
+                "dataset_sha256": ck.context.dataset_hash,
+                "recipe": ck.extra.get("recipe"),
+                "commit": ck.commit,
+                "steps": ck.extra.get("step"),
+                "train_seconds": ck.extra.get("train_seconds"),
+            }
+        return out
+
+    def on_reset(self, spec, seed: int) -> None:
+        kw = spec.env_kwargs
+        family = kw.get("task")
+        if family not in self.models:
+            raise CheckpointMismatchError(
+                f"agent {self.name!r} has no checkpoint for task family {family!r} in "
+                f"{self.checkpoint_source} (it has {', '.join(sorted(self.models))}); train one "
+                f"with: vtbench train --agent {self.name} --task {family}"
+            )
+        self.active = self.models[family]
+        check_compatible(
+            self.active.checkpoint,
+            family=family,
+            sensor=kw.get("sensor"),
+            embodiment=kw.get("embodiment"),
+            image_size=kw.get("image_size"),
+        )
+
+    def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
+        m = self.active
+        batch = window_to_batch(window, m.config.observation, m.normalizer)
+        gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
+        chunk = m.policy.sample(batch, gen, self.inference_steps)[0].numpy()
+        return m.normalizer.unnormalize_action(chunk).astype(np.float64)
+
+    # -- training --------------------------------------------------------------------------------
+    @classmethod
+    def train(
+        cls,
+        family: str,
+        data: str | Path,
+        out: str | Path,
+        steps: int | None = None,
+        resume: bool = False,
+        seed: int | None = None,
+        install: bool = False,
+        progress: bool = True,
+    ) -> dict[str, Any]:
+        """Trains this agent's policy on one family's demonstration set (see the module doc)."""
+        import dataclasses
+
+        from vtbench.data import store
+        from vtbench.data.torch_dataset import WindowDataset, dataset_files
+
+        data = Path(data)
+        meta = store.load_dataset_meta(data)
+        if not meta:
+            raise FileNotFoundError(
+                f"{data} is not a vtbench dataset (no dataset.json); build the standard sets "
+                f"with: vtbench data build --families {family}"
+            )
+        if meta.get("task") != family:
+            raise ValueError(f"{data} holds {meta.get('task')!r} demonstrations, not {family!r}")
+        pc = cls.policy_config
+        cfg = cls.train_config
+        if steps is not None:
+            cfg = dataclasses.replace(cfg, steps=int(steps))
+        if seed is not None:
+            cfg = dataclasses.replace(cfg, seed=int(seed))
+        torch.set_num_threads(cfg.threads)
+        obs = pc.observation
+        kwargs = dict(
+            visual_keys=obs.visual_keys,
+            tactile_keys=obs.tactile_keys,
+            proprio_key=obs.proprio_key,
+            visual_frames=obs.visual_frames,
+            tactile_frames=obs.tactile_frames,
+            proprio_samples=obs.proprio_samples,
+            action_chunk=pc.chunk,
+        )
+        train_set = WindowDataset(data, "train", **kwargs)
+        held_out = bool(dataset_files(data, "test"))
+        if not held_out:
+            warnings.warn(
+                f"{data} has no held-out (test split) episodes; the open-loop error is measured "
+                f"on training windows",
+                stacklevel=2,
+            )
+        val_set = WindowDataset(data, "test" if held_out else "train", **kwargs)
+        collection = meta.get("collection", {})
+        first = train_set.episodes[0]
+        shapes = ObservationShapes(
+            image_size=int(collection.get("image_size", 0)),
+            tactile=tuple(first.streams[obs.tactile_keys[0]].data.shape[1:])
+            if obs.tactile_keys
+            else ObservationShapes.tactile,
+            proprio_dim=int(first.streams[obs.proprio_key].data.shape[1]),
+        )
+        torch.manual_seed(cfg.seed)  # the initial weights
+        policy = DiffusionPolicy(pc, shapes)
+        policy.fit(tactile_fit_frames(train_set, cfg.seed))
+        context = TrainingContext(
+            family=family,
+            sensor=collection.get("sensor", ""),
+            embodiment=collection.get("embodiment", ""),
+            image_size=shapes.image_size,
+            dataset_hash=dataset_hash(data),
+        )
+        extra = {
+            "agent": cls.name,
+            "recipe": dataset_recipe(data),
+            "train_episodes": len(train_set.files),
+            "train_windows": len(train_set),
+            "val_episodes": len(val_set.files),
+            "held_out": held_out,
+        }
+        trainer = Trainer(
+            policy,
+            train_set,
+            val_set,
+            cfg,
+            out,
+            context,
+            {"policy": pc, "shapes": shapes},
+            extra,
+            progress,
+        )
+        summary = trainer.run(resume=resume)
+        if install:
+            summary["installed"] = str(cls.install(Path(out) / MODEL_NAME, family))
+        return summary
+
+    @classmethod
+    def install(cls, model: Path, family: str) -> Path:
+        """Copies a trained model (and its checksum) into the agent's checkpoint folder."""
+        from vtbench.agents.checkpoint import sidecar_path, verify_checkpoint
+
+        if cls.checkpoint_dir is None:
+            raise ValueError(f"agent {cls.name!r} has no checkpoint folder to install into")
+        verify_checkpoint(model)
+        cls.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        dest = cls.checkpoint_dir / f"{family}{CHECKPOINT_SUFFIX}"
+        shutil.copyfile(model, dest)
+        shutil.copyfile(sidecar_path(model), sidecar_path(dest))
+        return dest
+
+
+def tactile_fit_frames(dataset, seed: int) -> dict[str, np.ndarray]:
+    """Up to :data:`PCA_FIT_FRAMES` standardised tactile frames per pad from the training set."""
+    out = {}
+    for key in dataset.tactile_keys:
+        frames = np.concatenate([ep.streams[key].data for ep in dataset.episodes])
+        rng = np.random.default_rng([int(seed), 0xFC])
+        if len(frames) > PCA_FIT_FRAMES:
+            frames = frames[np.sort(rng.choice(len(frames), PCA_FIT_FRAMES, replace=False))]
+        out[key] = dataset.normalizer.standardize(key, frames.astype(np.float32))
+    return out
+
+
+def dataset_recipe(root: Path) -> dict[str, Any] | None:
+    """The recipe a dataset was built from (its manifest's), None for a hand-collected set."""
+    path = Path(root) / "manifest.json"
+    return json.loads(path.read_text()).get("recipe") if path.exists() else None
+
+
+def dataset_hash(root: Path) -> str:
+    """sha256 of the dataset's manifest (``vtbench data build`` writes it), else of its index."""
+    for name in ("manifest.json", "index.jsonl"):
+        path = Path(root) / name
+        if path.exists():
+            return hashlib.sha256(path.read_bytes()).hexdigest()
+    return ""

@@ -1,0 +1,61 @@
+"""``vtbench train --agent NAME --task FAMILY``: trains a learned agent on a demonstration set."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_DATA = "runs/data/standard/{family}"
+DEFAULT_OUT = "runs/train/{agent}/{family}"
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a learned agent on one family's demonstrations (resumable)",
+        description="Trains AGENT's policy on FAMILY's demonstration set, deterministically "
+        "with a seed on one thread. Writes OUT/state.pt (resumable), OUT/model.pt (the EMA "
+        "model), loss.csv, loss.png and eval.csv (held-out action error per dimension beside "
+        "the data's spread). Interrupt with Ctrl-C / SIGTERM and continue with --resume.",
+    )
+    p.add_argument("--agent", required=True, help="a trainable agent (vtbench list agents)")
+    p.add_argument("--task", required=True, help="task family of the demonstrations")
+    p.add_argument("--data", default=None, help=f"dataset directory (default {DEFAULT_DATA})")
+    p.add_argument("--out", default=None, help=f"output directory (default {DEFAULT_OUT})")
+    p.add_argument("--steps", type=int, default=None, help="optimisation steps (agent default)")
+    p.add_argument("--seed", type=int, default=None, help="training seed (agent default 0)")
+    p.add_argument("--resume", action="store_true", help="continue OUT/state.pt")
+    p.add_argument(
+        "--install",
+        action="store_true",
+        help="copy the final model into the agent's checkpoints folder as FAMILY.pt",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args) -> int:
+    from vtbench.agents.registry import get_agent_factory
+
+    factory = get_agent_factory(args.agent)
+    if not callable(getattr(factory, "train", None)):
+        print(
+            f"error: agent {args.agent!r} is not trainable here (its factory has no train())",
+            file=sys.stderr,
+        )
+        return 2
+    data = Path(args.data or DEFAULT_DATA.format(family=args.task))
+    out = Path(args.out or DEFAULT_OUT.format(agent=args.agent, family=args.task))
+    summary = factory.train(
+        family=args.task,
+        data=data,
+        out=out,
+        steps=args.steps,
+        resume=args.resume,
+        seed=args.seed,
+        install=args.install,
+        progress=not args.no_progress,
+    )
+    print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,196 @@
+"""A diffusion policy over multi-rate observation windows: encoders per modality + the 1-D U-Net.
+
+This is the model every chunk-predicting agent shares (DP, DP+tactile, and the slow policy of
+the later methods): an :class:`ObservationEncoder` turns one training window or one runtime
+window (2 camera frames, the 8 tactile frames of that window, 2 proprio samples) into one flat
+condition vector, and :class:`DiffusionPolicy` denoises a chunk of 6 normalised actions
+conditioned on it (DDPM loss in training, DDIM sampling at run time). Which modalities a policy
+sees is configuration (:class:`ObservationConfig`), so DP and DP+tactile are the same class.
+
+Inputs, as :class:`vtbench.data.torch_dataset.WindowDataset` yields them and
+:func:`window_to_batch` builds them from a runtime window with the same statistics:
+
+* ``rgb_wrist``: (B, 2, 3, H, W) floats in [0, 1]; the encoder sees a random crop of side
+  ``crop_size(H, image.crop)`` in training (one offset per sample, shared by its frames) and the
+  centre crop at run time;
+* ``tactile_left`` / ``tactile_right``: (B, 8, rows, cols, 3), standardised per channel; encoded
+  frame by frame by a per-pad PCA (fitted once on the training set, RDP's 15 components) or a
+  small learned conv;
+* ``proprio``: (B, 2, 10), min-max normalised; a shared MLP per sample;
+* ``action``: (B, 6, 7) min-max normalised chunk and its padding mask (training only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vtbench.learning.augment import center_crop, crop_size, random_crop
+from vtbench.learning.config import (
+    DiffusionConfig,
+    ImageEncoderConfig,
+    MLPConfig,
+    PCAConfig,
+    TactileConvConfig,
+    UNetConfig,
+)
+from vtbench.learning.diffusion import NoiseSchedule, ddim_sample, ddpm_loss
+from vtbench.learning.encoders import (
+    MarkerConvEncoder,
+    PCAEncoder,
+    ProprioMLP,
+    ResNetEncoder,
+    encode_frames,
+)
+from vtbench.learning.unet import ConditionalUnet1D
+
+TACTILE_ENCODERS = ("pca", "conv")
+PCA_FIT_FRAMES = 30_000  # RDP fitted its PCA on about 28k frames
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Which observation keys a policy sees, and how many frames of each (the paper's window)."""
+
+    visual_keys: tuple[str, ...] = ("rgb_wrist",)
+    tactile_keys: tuple[str, ...] = ()
+    proprio_key: str = "proprio"
+    tactile_encoder: str = "pca"  # "pca" (fitted, RDP) or "conv" (learned)
+    visual_frames: int = 2
+    tactile_frames: int = 8
+    proprio_samples: int = 2
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return (*self.visual_keys, *self.tactile_keys, self.proprio_key)
+
+
+@dataclass(frozen=True)
+class DiffusionPolicyConfig:
+    """Everything that defines the network (saved in the checkpoint, rebuilt from it)."""
+
+    observation: ObservationConfig = ObservationConfig()
+    image: ImageEncoderConfig = ImageEncoderConfig()
+    pca: PCAConfig = PCAConfig()
+    tactile_conv: TactileConvConfig = TactileConvConfig()
+    proprio: MLPConfig = MLPConfig()
+    unet: UNetConfig = UNetConfig()
+    diffusion: DiffusionConfig = DiffusionConfig()
+    action_dim: int = 7
+    chunk: int = 6  # actions per plan, at the 15 Hz visual rate
+
+
+@dataclass(frozen=True)
+class ObservationShapes:
+    """The per-frame shapes of the data a policy was built for (stored in the checkpoint)."""
+
+    image_size: int = 96  # camera image side (square), before cropping
+    tactile: tuple[int, ...] = (35, 20, 3)  # one pad's marker lattice (rows, cols, 3)
+    proprio_dim: int = 10
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class ObservationEncoder(nn.Module):
+    """A window (dict of batched tensors) -> one condition vector (B, out_dim)."""
+
+    def __init__(self, config: DiffusionPolicyConfig, shapes: ObservationShapes):
+        super().__init__()
+        obs = config.observation
+        if obs.tactile_encoder not in TACTILE_ENCODERS:
+            from vtbench.core.errors import unknown_name
+
+            raise unknown_name("tactile encoder", obs.tactile_encoder, TACTILE_ENCODERS)
+        self.obs = obs
+        self.crop = crop_size(shapes.image_size, config.image.crop)
+        self.images = nn.ModuleDict({k: ResNetEncoder(config.image) for k in obs.visual_keys})
+        tactile_dim = int(np.prod(shapes.tactile))
+        self.tactile = nn.ModuleDict(
+            {
+                k: PCAEncoder(tactile_dim, config.pca)
+                if obs.tactile_encoder == "pca"
+                else MarkerConvEncoder(config.tactile_conv)
+                for k in obs.tactile_keys
+            }
+        )
+        self.proprio = ProprioMLP(shapes.proprio_dim, config.proprio)
+        self.out_dim = (
+            obs.visual_frames * sum(e.out_dim for e in self.images.values())
+            + obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
+            + obs.proprio_samples * self.proprio.out_dim
+        )
+
+    def fit(self, tactile_frames: dict[str, np.ndarray]) -> None:
+        """Fits the PCA tactile encoders on (N, rows, cols, 3) standardised training frames."""
+        for key, enc in self.tactile.items():
+            if isinstance(enc, PCAEncoder):
+                enc.fit(tactile_frames[key])
+
+    def forward(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Random crops when ``self.training`` (seeded by ``generator``), centre crops otherwise."""
+        feats = []
+        for key, enc in self.images.items():
+            x = batch[key]
+            x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
+            feats.append(encode_frames(enc, x, 3))
+        for key, enc in self.tactile.items():
+            feats.append(encode_frames(enc, batch[key], 3))
+        feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))
+        return torch.cat(feats, dim=-1)
+
+
+class DiffusionPolicy(nn.Module):
+    """Observation encoder + conditional U-Net: DDPM loss in training, DDIM chunks at run time."""
+
+    def __init__(self, config: DiffusionPolicyConfig, shapes: ObservationShapes):
+        super().__init__()
+        self.config, self.shapes = config, shapes
+        self.encoder = ObservationEncoder(config, shapes)
+        self.unet = ConditionalUnet1D(config.action_dim, self.encoder.out_dim, config.unet)
+        self.schedule = NoiseSchedule(config.diffusion)
+
+    def fit(self, tactile_frames: dict[str, np.ndarray]) -> None:
+        self.encoder.fit(tactile_frames)
+
+    def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator) -> torch.Tensor:
+        cond = self.encoder(batch, generator)
+        mask = ~batch["action_is_pad"] if "action_is_pad" in batch else None
+        return ddpm_loss(self.unet, self.schedule, batch["action"], cond, mask, generator)
+
+    @torch.no_grad()
+    def sample(
+        self,
+        batch: dict[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> torch.Tensor:
+        """Normalised action chunks (B, chunk, action_dim) for a batch of windows."""
+        cond = self.encoder(batch)
+        b = cond.shape[0]
+        shape = (b, self.config.chunk, self.config.action_dim)
+        return ddim_sample(self.unet, self.schedule, shape, cond, steps, generator)
+
+
+def window_to_batch(window: dict[str, np.ndarray], obs: ObservationConfig, normalizer) -> dict:
+    """A runtime window (``ObservationHistory.window()``) -> a batch of one, as training saw it.
+
+    Camera frames (T, H, W, 3) uint8 -> (1, T, 3, H, W) in [0, 1]; tactile fields standardised;
+    proprio min-max normalised: the transforms of ``WindowDataset.__getitem__``, with the same
+    :class:`vtbench.data.torch_dataset.Normalizer`.
+    """
+    out = {}
+    for key in obs.visual_keys:
+        img = np.asarray(window[key])
+        x = img.transpose(0, 3, 1, 2).astype(np.float32) / 255.0
+        out[key] = torch.from_numpy(np.ascontiguousarray(x))[None]
+    for key in obs.tactile_keys:
+        x = normalizer.standardize(key, np.asarray(window[key], np.float32))
+        out[key] = torch.from_numpy(np.ascontiguousarray(x))[None]
+    p = normalizer.minmax("proprio", np.asarray(window[obs.proprio_key], np.float32))
+    out[obs.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))[None]
+    return out

@@ -1,0 +1,366 @@
+"""The one trainer of learned agents: seeded, resumable, with a held-out action error.
+
+:class:`Trainer` optimises any module that has ``loss(batch, generator)`` and
+``sample(batch, generator)`` (a :class:`vtbench.learning.policy.DiffusionPolicy`) on a
+:class:`vtbench.data.torch_dataset.WindowDataset`, and keeps an EMA of its weights, which is
+what it saves for inference. What it writes under ``out``:
+
+* ``state.pt``: the resumable state (weights, EMA, optimiser, scheduler, loss history), every
+  ``checkpoint_every`` steps and when SIGINT / SIGTERM arrives; ``model.pt``: the EMA model as a
+  model checkpoint (:func:`vtbench.agents.checkpoint.save_model_checkpoint`, float16 by default),
+  written with it. Both atomically, with sha256 sidecars, so a kill loses at most the last
+  interval;
+* ``loss.csv`` / ``loss.png``: the training loss per step (and its running mean);
+* ``eval.csv``: every ``eval_every`` steps, the open-loop error of the EMA model on held-out
+  windows, per action dimension: the RMSE of the first action of the sampled chunk against the
+  demonstrated one, in the env's action units, beside that dimension's standard deviation in the
+  training data, which is the RMSE of always predicting the mean. A policy whose x / y error is not
+  clearly below that spread has not learned to use its observations: look there before spending
+  an evaluation.
+
+Determinism: batch ``s`` is drawn from ``numpy.random.default_rng([seed, s])`` and its noise,
+diffusion steps and crops from a ``torch.Generator`` seeded with ``(seed, s)``, so the run is a
+pure function of the seed on one thread, and a resumed run continues with exactly the batches an
+uninterrupted one would have drawn.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vtbench.agents.checkpoint import (
+    TrainingContext,
+    load_checkpoint,
+    save_checkpoint,
+    save_model_checkpoint,
+)
+from vtbench.learning.config import EMAConfig, OptimConfig, config_to_dict
+from vtbench.learning.ema import EMA
+from vtbench.learning.optim import build_optimizer, build_scheduler
+
+STATE_NAME = "state.pt"
+MODEL_NAME = "model.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings of one training run (the defaults fit 45 minutes on one core)."""
+
+    steps: int = 6000
+    batch_size: int = 64
+    seed: int = 0
+    checkpoint_every: int = 250
+    eval_every: int = 1000
+    eval_windows: int = 128
+    threads: int = 1
+    storage_dtype: str = "float16"
+    optim: OptimConfig = OptimConfig(total_steps=6000)
+    ema: EMAConfig = EMAConfig()
+
+
+def step_generator(seed: int, step: int) -> torch.Generator:
+    """The torch generator of optimisation step ``step`` (noise, diffusion steps, crops)."""
+    return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(step))
+
+
+def collate(dataset, indices) -> dict[str, torch.Tensor]:
+    return torch.utils.data.default_collate([dataset[int(i)] for i in indices])
+
+
+def batch_indices(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
+    return np.random.default_rng([int(seed), int(step)]).integers(0, n, batch_size)
+
+
+class Trainer:
+    """Trains ``policy`` on ``train_set``; see the module docstring for what it writes."""
+
+    def __init__(
+        self,
+        policy: nn.Module,
+        train_set,
+        val_set,
+        config: TrainConfig,
+        out: str | Path,
+        context: TrainingContext,
+        configs: dict[str, Any],
+        extra: dict[str, Any] | None = None,
+        progress: bool = True,
+    ):
+        if config.optim.total_steps != config.steps:
+            config = dataclasses.replace(
+                config, optim=dataclasses.replace(config.optim, total_steps=config.steps)
+            )
+        self.config = config
+        self.policy = policy
+        self.train_set, self.val_set = train_set, val_set
+        self.out = Path(out)
+        self.context = context
+        self.configs = {**configs, "train": config}
+        self.extra = dict(extra or {})
+        self.progress = progress
+        self.optimizer = build_optimizer([policy], config.optim)
+        self.scheduler = build_scheduler(self.optimizer, config.optim)
+        self.ema = EMA(policy, config.ema)
+        self.step = 0
+        self.losses: list[float] = []
+        self.evals: list[dict[str, Any]] = []
+        self.seconds = 0.0
+        self.spread = action_spread(train_set)
+        self.eval_indices = np.sort(
+            np.random.default_rng([config.seed, 0xE7A1]).choice(
+                len(val_set), min(config.eval_windows, len(val_set)), replace=False
+            )
+        )
+
+    # -- state -------------------------------------------------------------------------------
+    def save(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        state = {
+            "policy": self.policy.state_dict(),
+            "ema": self.ema.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+        }
+        meta = {
+            "step": self.step,
+            "ema_steps": self.ema.steps,
+            "losses": self.losses,
+            "evals": self.evals,
+            "seconds": self.seconds,
+            "config": config_to_dict(self.config),
+        }
+        save_checkpoint(self.out / STATE_NAME, state, meta)
+        self.save_model()
+        self.write_curves()
+
+    def save_model(self) -> str:
+        extra = {
+            **self.extra,
+            "step": self.step,
+            "train_seconds": round(self.seconds, 1),
+            "final_loss": float(np.mean(self.losses[-100:])) if self.losses else None,
+            "eval": self.evals[-1] if self.evals else None,
+        }
+        return save_model_checkpoint(
+            self.out / MODEL_NAME,
+            self.ema.model.state_dict(),
+            configs=self.configs,
+            normalizer=self.train_set.stats,
+            context=self.context,
+            extra=extra,
+            storage_dtype=self.config.storage_dtype,
+        )
+
+    def resume(self) -> bool:
+        """Loads ``state.pt`` if there is one; returns whether it did."""
+        path = self.out / STATE_NAME
+        if not path.exists():
+            return False
+        state, meta = load_checkpoint(path)
+        saved = meta["config"]
+        now = config_to_dict(self.config)
+        changed = sorted(k for k in now if k not in ("steps", "optim") and saved.get(k) != now[k])
+        if changed:
+            raise ValueError(
+                f"{path} was written with other training settings ({', '.join(changed)}); "
+                f"resume with the original settings or train into another --out"
+            )
+        self.policy.load_state_dict(state["policy"])
+        self.ema.model.load_state_dict(state["ema"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.step, self.ema.steps = int(meta["step"]), int(meta["ema_steps"])
+        self.losses, self.evals = list(meta["losses"]), list(meta["evals"])
+        self.seconds = float(meta["seconds"])
+        return True
+
+    # -- the loop ----------------------------------------------------------------------------
+    def train_step(self) -> float:
+        cfg = self.config
+        idx = batch_indices(cfg.seed, self.step, len(self.train_set), cfg.batch_size)
+        batch = collate(self.train_set, idx)
+        self.policy.train()
+        loss = self.policy.loss(batch, step_generator(cfg.seed, self.step))
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.scheduler.step()
+        self.ema.update(self.policy)
+        self.step += 1
+        value = float(loss.detach())
+        self.losses.append(value)
+        return value
+
+    def run(self, resume: bool = False) -> dict[str, Any]:
+        """Trains to ``config.steps`` (continuing ``state.pt`` with ``resume``); returns a summary."""
+        from vtbench.workers import interrupt_on_signals
+
+        torch.set_num_threads(self.config.threads)
+        if resume and self.resume():
+            print(f"resumed {self.out / STATE_NAME} at step {self.step}", file=sys.stderr)
+        elif (self.out / STATE_NAME).exists():
+            raise FileExistsError(
+                f"{self.out} already holds a training run ({STATE_NAME}); pass --resume to "
+                f"continue it or choose another --out"
+            )
+        cfg = self.config
+        bar = self._bar()
+        t_last, s_last = time.perf_counter(), self.step
+        try:
+            with interrupt_on_signals():
+                try:
+                    while self.step < cfg.steps:
+                        t0 = time.perf_counter()
+                        loss = self.train_step()
+                        self.seconds += time.perf_counter() - t0
+                        if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
+                            self.evaluate()
+                        if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                            self.save()
+                        if bar is not None:
+                            now = time.perf_counter()
+                            rate = (self.step - s_last) / max(now - t_last, 1e-9)
+                            bar.update(1)
+                            bar.set_postfix(
+                                loss=f"{np.mean(self.losses[-50:]):.4f}",
+                                steps_s=f"{rate:.2f}",
+                                refresh=False,
+                            )
+                            if now - t_last > 10:
+                                t_last, s_last = now, self.step
+                            del loss
+                except KeyboardInterrupt:
+                    self.save()
+                    print(
+                        f"training interrupted at step {self.step}: state saved to "
+                        f"{self.out / STATE_NAME}; run the same command with --resume to continue",
+                        file=sys.stderr,
+                    )
+                    raise
+        finally:
+            if bar is not None:
+                bar.close()
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "out": str(self.out),
+            "steps": self.step,
+            "train_seconds": round(self.seconds, 1),
+            "steps_per_second": round(self.step / self.seconds, 3) if self.seconds else None,
+            "final_loss": float(np.mean(self.losses[-100:])) if self.losses else None,
+            "eval": self.evals[-1] if self.evals else None,
+            "model": str(self.out / MODEL_NAME),
+        }
+
+    # -- held-out error ----------------------------------------------------------------------
+    @torch.no_grad()
+    def evaluate(self) -> dict[str, Any]:
+        """RMSE of the EMA model's first chunk action vs the demonstration, per dimension."""
+        model = self.ema.model.eval()
+        norm = self.val_set.normalizer
+        errors = []
+        for start in range(0, len(self.eval_indices), 64):
+            idx = self.eval_indices[start : start + 64]
+            batch = collate(self.val_set, idx)
+            gen = torch.Generator().manual_seed(int(self.config.seed) + start)
+            pred = model.sample(batch, gen)
+            pred_raw = norm.unnormalize_action(pred[:, 0].numpy())
+            true_raw = norm.unnormalize_action(batch["action"][:, 0].numpy())
+            errors.append(pred_raw - true_raw)
+        err = np.concatenate(errors)
+        row = {
+            "step": self.step,
+            "rmse": np.sqrt((err**2).mean(0)).round(6).tolist(),
+            "spread": self.spread.round(6).tolist(),
+            "windows": len(err),
+        }
+        self.evals.append(row)
+        return row
+
+    # -- outputs -----------------------------------------------------------------------------
+    def write_curves(self) -> None:
+        from vtbench.atomic import write_bytes_atomic
+
+        lines = ["step,loss"] + [f"{i + 1},{v:.6g}" for i, v in enumerate(self.losses)]
+        write_bytes_atomic(self.out / "loss.csv", ("\n".join(lines) + "\n").encode())
+        names = ACTION_NAMES
+        rows = ["step,dim,rmse,spread"]
+        for e in self.evals:
+            for d, (r, s) in enumerate(zip(e["rmse"], e["spread"], strict=True)):
+                rows.append(f"{e['step']},{names[d] if d < len(names) else d},{r:.6g},{s:.6g}")
+        write_bytes_atomic(self.out / "eval.csv", ("\n".join(rows) + "\n").encode())
+        write_bytes_atomic(
+            self.out / "train.json", (json.dumps(self.summary(), indent=2) + "\n").encode()
+        )
+        plot_curves(self.losses, self.evals, self.out / "loss.png")
+
+    def _bar(self):
+        if not self.progress:
+            return None
+        from tqdm import tqdm
+
+        return tqdm(
+            total=self.config.steps,
+            initial=self.step,
+            unit="step",
+            desc=f"train {self.out.name}",
+            dynamic_ncols=True,
+            file=sys.stderr,
+        )
+
+
+ACTION_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
+
+
+def action_spread(dataset) -> np.ndarray:
+    """Standard deviation of every action dimension over the dataset's episodes (raw units)."""
+    actions = np.concatenate([ep.streams["action"].data for ep in dataset.episodes])
+    return actions.astype(np.float64).std(0)
+
+
+def plot_curves(losses: list[float], evals: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vtbench.atomic import atomic_path
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax = axes[0]
+    if losses:
+        x = np.arange(1, len(losses) + 1)
+        ax.plot(x, losses, lw=0.4, alpha=0.4, label="loss")
+        k = min(100, len(losses))
+        smooth = np.convolve(losses, np.ones(k) / k, mode="valid")
+        ax.plot(x[k - 1 :], smooth, lw=1.5, label=f"mean of {k}")
+        ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_title("training loss (epsilon MSE)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    if evals:
+        steps = [e["step"] for e in evals]
+        ratio = np.array([np.array(e["rmse"]) / np.maximum(e["spread"], 1e-9) for e in evals])
+        for d in range(ratio.shape[1]):
+            if evals[-1]["spread"][d] > 1e-9:
+                ax.plot(steps, ratio[:, d], marker="o", ms=3, label=ACTION_NAMES[d])
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("step")
+    ax.set_title("held-out RMSE / data spread")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
