@@ -29,7 +29,9 @@ setup(
     package_data={
         "vtbench.assets": ["**/*"],
         "vtbench.tasks": ["**/*.md"],
-        "vtbench": ["py.typed"],
+        "vtbench.baselines": ["**/*.md", "**/checkpoints/*"],
+        "vtbench.omnivta": ["**/*.md", "**/checkpoints/*"],
+        "vtbench": ["py.typed", "data/recipes/*.json"],
     },
     include_package_data=True,
 )

@@ -149,6 +149,20 @@ def add_commands(sub) -> None:
     s.add_argument("--windows-per-episode", type=int, default=8)
     s.set_defaults(func=cmd_stats)
 
+    b = dsub.add_parser(
+        "build",
+        help="build the standard demonstration sets of a recipe (resumable), verified, manifested",
+        description="Collects every family of the recipe (vtbench/data/recipes/NAME.json) with "
+        "vtbench collect, verifies every file and writes ROOT/<family>/manifest.json (episode "
+        "sha256s, sizes, times) and ROOT/manifest.json. Re-run the same command to resume.",
+    )
+    b.add_argument("--recipe", default="standard", help="recipe name or JSON file")
+    b.add_argument("--families", default=None, help="comma-separated subset (default: all)")
+    b.add_argument("--root", default=None, help="output folder (default runs/data/<recipe>)")
+    b.add_argument("--workers", type=int, default=1, help="collection worker processes")
+    b.add_argument("--no-progress", action="store_true")
+    b.set_defaults(func=cmd_build)
+
 
 def _err(msg: str) -> int:
     print(f"error: {msg}", file=sys.stderr)
@@ -202,6 +216,16 @@ def cmd_verify(args) -> int:
     for line in report.lines():
         print(line)
     return 0 if report.passed else 1
+
+
+def cmd_build(args) -> int:
+    from vtbench.data.build import build, load_recipe, report_table
+
+    recipe = load_recipe(args.recipe)
+    families = [f for f in (args.families or "").split(",") if f] or None
+    top = build(recipe, families, args.root, args.workers, progress=not args.no_progress)
+    print(report_table(top))
+    return 0
 
 
 def cmd_index(args) -> int:
