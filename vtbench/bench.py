@@ -19,7 +19,10 @@ like with like on a noisy machine:
 3. the elastomer model's cost per pad update for each sensor spec (microseconds);
 4. render cost per frame at 96 x 96 and 224 x 224;
 5. evaluation throughput of the expert on the ``quick`` protocol with 1 and 2 workers, when the
-   evaluation package is installed (``--eval``).
+   evaluation package is installed (``--eval``);
+6. every trained agent's costs per family (:func:`agent_costs`): parameters, checkpoint size,
+   training time on one core (recorded in the checkpoint), plan latency, control-step cost and
+   memory.
 
 Prints the tables and writes JSON with the machine, versions and commit. ``--short`` is the CI
 smoke test: a few hundred steps, no assertions on timings (timings belong here, never in unit
@@ -69,6 +72,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--episodes", type=int, default=200, help="episodes for the memory check")
     p.add_argument("--eval", action="store_true", help="also time the expert on the quick protocol")
+    p.add_argument(
+        "--agents",
+        default=None,
+        help="comma-separated learned agents to cost (default: every agent with checkpoints)",
+    )
     p.add_argument("--out", type=Path, default=Path("bench.json"))
     p.set_defaults(func=run_bench)
 
@@ -330,6 +338,68 @@ def eval_throughput(short: bool) -> dict[str, float] | None:
     }
 
 
+def trained_agents() -> list[str]:
+    """Installed agents that ship checkpoints (a ``checkpoint_dir`` holding ``*.pt`` files)."""
+    from vtbench.agents.registry import available_agents, get_agent_factory
+
+    names = []
+    for name in available_agents():
+        try:
+            folder = getattr(get_agent_factory(name), "checkpoint_dir", None)
+        except ImportError:
+            continue
+        if folder is not None and any(Path(folder).glob("*.pt")):
+            names.append(name)
+    return names
+
+
+def agent_costs(name: str, plans: int) -> dict[str, dict]:
+    """Per family of a trained agent: size, training time, plan latency, control-step cost.
+
+    The plan latency is the median time of ``plan`` on a real observation window (one 15 Hz
+    chunk); the control-step cost is the mean time of ``act`` over whole plan periods (the plan
+    amortised over its 4 control steps plus the interpolation), env stepping excluded; memory is
+    the resident-set growth of building the agent with all its checkpoints.
+    """
+    import gymnasium as gym
+
+    from vtbench.agents.protocol import episode_spec
+    from vtbench.agents.registry import make_agent
+    from vtbench.core.registry import get_task
+
+    before = rss_mb()
+    agent = make_agent(name)
+    memory = rss_mb() - before
+    rows = {}
+    for family, model in sorted(agent.models.items()):
+        env = gym.make(get_task(family).env_id(), **agent.env_kwargs)
+        obs, _ = env.reset(seed=0)
+        agent.reset(episode_spec(env), 0)
+        act_times, plan_times = [], []
+        for _ in range(4 * plans):
+            t0 = time.perf_counter()
+            action = agent.act(obs)
+            act_times.append(time.perf_counter() - t0)
+            obs, *_ = env.step(action)
+        window = agent.history.window()
+        for _ in range(plans):
+            t0 = time.perf_counter()
+            agent.plan(window)
+            plan_times.append(time.perf_counter() - t0)
+        env.close()
+        ckpt = model.checkpoint
+        rows[family] = {
+            "parameters": sum(p.numel() for p in model.policy.parameters()),
+            "checkpoint_mb": ckpt.path.stat().st_size / 1e6,
+            "train_minutes": (ckpt.extra.get("train_seconds") or 0.0) / 60.0,
+            "train_steps": ckpt.extra.get("step"),
+            "plan_ms": 1e3 * float(np.median(plan_times)),
+            "control_step_ms": 1e3 * float(np.mean(act_times)),
+            "agent_memory_mb": memory,
+        }
+    return rows
+
+
 def provenance() -> dict:
     from vtbench.eval.provenance import cpu_info, git_commit, library_versions, uncommitted_changes
 
@@ -397,6 +467,17 @@ def run_bench(args) -> int:
     result["render_ms"] = render_ms(envs[0], 10 if args.short else 100)
     for size, ms in result["render_ms"].items():
         print(f"render {size:<8} {ms:8.2f} ms per frame")
+    agents = [a for a in args.agents.split(",") if a] if args.agents else trained_agents()
+    result["agents"] = {}
+    for name in agents:
+        rows = result["agents"][name] = agent_costs(name, 3 if args.short else 20)
+        for family, r in rows.items():
+            print(
+                f"agent {name:<12} {family:<9} {r['parameters'] / 1e6:.2f}M params, "
+                f"{r['checkpoint_mb']:.1f} MB, trained {r['train_minutes']:.0f} min, plan "
+                f"{r['plan_ms']:.1f} ms, control step {r['control_step_ms']:.1f} ms, memory "
+                f"{r['agent_memory_mb']:.0f} MiB"
+            )
     if args.eval:
         result["eval_episodes_per_min"] = eval_throughput(args.short)
         print(f"expert quick protocol episodes/min: {result['eval_episodes_per_min']}")

@@ -352,6 +352,19 @@ def table_diff(committed: list[dict], now: list[dict]) -> list[str]:
     return out
 
 
+def _checkpoint_now(agent: dict[str, Any]) -> tuple[str, str | None]:
+    """(where, sha256) of the checkpoint a recorded agent would run now: the recorded file, or
+    the agent's own committed checkpoints when none was given."""
+    from vtbench.agents.registry import checkpoint_hash, make_agent
+
+    if agent.get("checkpoint") is not None:
+        return agent["checkpoint"], checkpoint_hash(agent["checkpoint"])
+    obj = make_agent(agent["name"], None, **dict(agent.get("options") or {}))
+    default = getattr(obj, "default_checkpoint", None)
+    where = f"of agent {agent['name']!r} (its committed checkpoints)"
+    return where, checkpoint_hash(default) if default is not None else None
+
+
 def check(
     directory: str | Path | None = None,
     backend: str = "local",
@@ -361,7 +374,6 @@ def check(
     require_exact: bool = False,
 ) -> CheckReport:
     """Re-runs every committed ``ci`` results file and compares; see the module docstring."""
-    from vtbench.agents.registry import checkpoint_hash
     from vtbench.eval.provenance import provenance, reproducibility_differences
     from vtbench.eval.runner import AgentRef, run_items
 
@@ -394,16 +406,17 @@ def check(
                 f"re-run and commit them"
             )
             continue
-        if agent.get("checkpoint") is not None:
+        if agent.get("checkpoint_sha256") is not None:
             try:
-                h = checkpoint_hash(agent["checkpoint"])
-            except FileNotFoundError as exc:
+                where, h = _checkpoint_now(agent)
+            except (FileNotFoundError, ValueError) as exc:
                 report.fail(f"{name}: {exc}")
                 continue
             if h != agent.get("checkpoint_sha256"):
                 report.fail(
-                    f"{name}: checkpoint {agent['checkpoint']} changed (sha256 "
-                    f"{str(agent.get('checkpoint_sha256'))[:12]} -> {h[:12]})"
+                    f"{name}: checkpoint {where} changed (sha256 "
+                    f"{str(agent.get('checkpoint_sha256'))[:12]} -> {str(h)[:12]}); re-run and "
+                    f"commit the results of the new checkpoint"
                 )
                 continue
         wl_info = doc["work_list"]

@@ -499,6 +499,10 @@ def make_header(worklist: WorkList, ref: AgentRef, agent_obj=None) -> dict[str, 
     from vtbench.eval.provenance import provenance
 
     ckpt_hash = checkpoint_hash(ref.checkpoint)
+    default = getattr(agent_obj, "default_checkpoint", None) if ref.checkpoint is None else None
+    if default is not None:  # the agent's committed checkpoints
+        ckpt_hash = checkpoint_hash(default)
+    training = getattr(agent_obj, "training_provenance", None)
     return {
         "type": "header",
         "format": FORMAT,
@@ -508,6 +512,7 @@ def make_header(worklist: WorkList, ref: AgentRef, agent_obj=None) -> dict[str, 
             "checkpoint_sha256": ckpt_hash,
             "options": dict(ref.options),
             "env_kwargs": agent_env_kwargs(agent_obj) if agent_obj is not None else None,
+            "training": training() if callable(training) else None,
         },
         "protocol": worklist.protocol.to_dict(),
         "work_list": worklist.describe(),

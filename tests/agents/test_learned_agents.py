@@ -1,0 +1,74 @@
+"""Checks every installed learned agent gets: its config, its committed checkpoints, its window.
+
+Registry-driven: an agent folder whose ``AGENT`` is a
+:class:`vtbench.learning.agent.DiffusionPolicyAgent` gets these checks without an edit here.
+"""
+
+import pytest
+
+from vtbench.agents.registry import available_agents, get_agent_factory
+from vtbench.data.build import load_recipe
+from vtbench.learning.agent import DiffusionPolicyAgent
+from vtbench.learning.config import config_from_dict, config_to_dict
+from vtbench.learning.policy import DiffusionPolicyConfig
+
+COMMITTED_LIMIT_MB = 30.0  # all committed dp / dp_tactile checkpoints together
+
+
+def learned():
+    out = {}
+    for name in available_agents(refresh=True):
+        try:
+            factory = get_agent_factory(name)
+        except ImportError:
+            continue
+        if isinstance(factory, type) and issubclass(factory, DiffusionPolicyAgent):
+            out[name] = factory
+    return out
+
+
+LEARNED = learned()
+
+
+def test_the_papers_diffusion_baselines_are_installed():
+    assert {"dp", "dp_tactile"} <= set(LEARNED)
+
+
+@pytest.mark.parametrize("name", sorted(LEARNED))
+def test_config_round_trips_and_names_its_agent(name):
+    cls = LEARNED[name]
+    assert cls.name == name
+    config = cls.policy_config
+    assert config_from_dict(DiffusionPolicyConfig, config_to_dict(config)) == config
+    obs = config.observation
+    assert (obs.visual_frames, obs.tactile_frames, obs.proprio_samples) == (2, 8, 2)
+    assert config.chunk == 6
+
+
+@pytest.mark.parametrize("name", sorted(LEARNED))
+def test_committed_checkpoints_load_and_match_the_standard_recipe(name):
+    cls = LEARNED[name]
+    files = sorted(cls.checkpoint_dir.glob("*.pt")) if cls.checkpoint_dir else []
+    if not files:
+        pytest.skip(f"{name} has no committed checkpoints yet")
+    agent = cls()
+    recipe = load_recipe("standard")
+    for path in files:
+        model = agent.models[path.stem]
+        ctx = model.context
+        settings = recipe.settings(path.stem)
+        assert ctx.family == path.stem
+        assert (ctx.sensor, ctx.embodiment) == (settings["sensor"], settings["embodiment"])
+        assert ctx.image_size == (settings["image_size"],) * 2
+        assert model.checkpoint.storage_dtype == "float16"
+        assert model.config == cls.policy_config, f"{path} was trained with another config"
+
+
+def test_committed_checkpoints_fit_the_size_budget():
+    total = sum(
+        p.stat().st_size
+        for name in ("dp", "dp_tactile")
+        if LEARNED.get(name) is not None
+        for p in LEARNED[name].checkpoint_dir.glob("*.pt")
+    )
+    assert total / 1e6 <= COMMITTED_LIMIT_MB
