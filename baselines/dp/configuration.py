@@ -6,9 +6,14 @@ more time per step for no measured gain at this data size), 96 px frames cropped
 (Diffusion Policy's 84-of-96 crop; at 64 px a blueberry is 1-2 px in the first frame, at 96 px
 3 px), U-Net (32, 64): two levels suffice for a 6-step chunk, and the FiLM layers of a third
 (128) level held 1.2M of 1.9M parameters for a 2.5x slower plan.
+
+Training: AdamW at lr 1e-3 with 200 warm-up steps and cosine decay (Diffusion Policy's reference
+1e-4 / 500 is tuned for hundreds of epochs on a GPU). Measured on the grasp set, dp_tactile, one
+thread: the held-out x RMSE was 0.26 / 0.15 at steps 1,000 / 2,000 with 1e-4 and 0.13 / 0.09 at
+steps 500 / 1,000 with 1e-3 (data spread 0.038).
 """
 
-from vtbench.learning.config import ImageEncoderConfig, UNetConfig
+from vtbench.learning.config import ImageEncoderConfig, OptimConfig, UNetConfig
 from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig
 from vtbench.learning.trainer import TrainConfig
 
@@ -17,4 +22,4 @@ POLICY = DiffusionPolicyConfig(
     image=ImageEncoderConfig(width=16, blocks=(1, 1, 1, 1), image_size=96, crop=0.875),
     unet=UNetConfig(down_dims=(32, 64)),
 )
-TRAIN = TrainConfig(steps=6000)
+TRAIN = TrainConfig(steps=6000, optim=OptimConfig(lr=1e-3, warmup_steps=200, total_steps=6000))

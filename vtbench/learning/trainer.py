@@ -221,7 +221,7 @@ class Trainer:
                 try:
                     while self.step < cfg.steps:
                         t0 = time.perf_counter()
-                        loss = self.train_step()
+                        self.train_step()
                         self.seconds += time.perf_counter() - t0
                         if self.step % cfg.eval_every == 0 or self.step == cfg.steps:
                             self.evaluate()
@@ -238,7 +238,6 @@ class Trainer:
                             )
                             if now - t_last > 10:
                                 t_last, s_last = now, self.step
-                            del loss
                 except KeyboardInterrupt:
                     self.save()
                     print(
