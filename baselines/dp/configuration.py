@@ -1,8 +1,11 @@
 """DP's configuration: the paper's Diffusion Policy baseline on the wrist camera and proprio.
 
 Sizes were chosen for one CPU thread (``vtbench/learning/README.md``): a ResNet-style image
-encoder of width 16 with one basic block per stage (ResNet-10 layout; two per stage cost 35%
-more time per step for no measured gain at this data size), 96 px frames cropped to 84 px
+encoder of width 16 with two stages of one basic block each, so the spatial softmax reads an
+11 x 11 feature map of the 84 px crop rather than ResNet-18's 3 x 3 (a 3 px fruit is a fraction
+of one 3 x 3 cell). Measured on the grasp set (dp_tactile, held-out x RMSE at steps 1,000 /
+1,500 / 2,000): 0.081 / 0.062 / 0.056 with two stages against 0.088 / 0.068 / 0.060 with four,
+at 3.0 against 2.3 steps/s and 0.67M against 1.0M parameters. Frames are 96 px cropped to 84 px
 (Diffusion Policy's 84-of-96 crop; at 64 px a blueberry is 1-2 px in the first frame, at 96 px
 3 px), U-Net (32, 64): two levels suffice for a 6-step chunk, and the FiLM layers of a third
 (128) level held 1.2M of 1.9M parameters for a 2.5x slower plan.
@@ -19,7 +22,7 @@ from vtbench.learning.trainer import TrainConfig
 
 POLICY = DiffusionPolicyConfig(
     observation=ObservationConfig(visual_keys=("rgb_wrist",), tactile_keys=()),
-    image=ImageEncoderConfig(width=16, blocks=(1, 1, 1, 1), image_size=96, crop=0.875),
+    image=ImageEncoderConfig(width=16, blocks=(1, 1), image_size=96, crop=0.875),
     unet=UNetConfig(down_dims=(32, 64)),
 )
 TRAIN = TrainConfig(steps=6000, optim=OptimConfig(lr=1e-3, warmup_steps=200, total_steps=6000))
