@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from vtbench.data.build import DataBuildError, build, load_recipe, report_table
+from vtbench.data.build import build, load_recipe, report_table
 from vtbench.data.store import sha256_file
 
 RECIPE = {
@@ -47,9 +47,16 @@ def test_build_writes_verified_manifests_and_resumes(tmp_path):
     again = build(recipe, root=root, progress=False)  # nothing new to collect
     assert again["families"]["probe"]["episodes"] == 2
     assert json.loads(manifest_path.read_text())["episodes"] == manifest["episodes"]
-    other = load_recipe(write(tmp_path, {**RECIPE, "version": 2}))
-    with pytest.raises(DataBuildError, match="another recipe"):
-        build(other, root=root, progress=False)
+    more = load_recipe(
+        write(tmp_path, {**RECIPE, "defaults": {**RECIPE["defaults"], "episodes": 3}})
+    )
+    grown = build(more, root=root, progress=False)
+    assert grown["families"]["probe"]["episodes"] == 3
+    assert grown["families"]["probe"]["recipe_sha256"] == more.sha256 != recipe.sha256
+    other = {**RECIPE["defaults"], "episodes": 3, "image_size": 48}
+    changed = load_recipe(write(tmp_path, {**RECIPE, "defaults": other}))
+    with pytest.raises(ValueError, match="image_size"):
+        build(changed, root=root, progress=False)
 
 
 def test_recipe_errors_name_what_is_wrong(tmp_path):

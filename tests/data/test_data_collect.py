@@ -1,5 +1,6 @@
 """Collection: seeds disjoint from evaluation, slots, resume after a kill, recovery labels."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -285,3 +286,41 @@ def test_a_zombie_worker_counts_as_dead():
         assert Path(f"/proc/{child.pid}").exists()  # still in the process table
     finally:
         child.wait()
+
+
+def test_a_slot_that_used_up_its_seeds_is_skipped_until_more_attempts_are_allowed(
+    tmp_path, monkeypatch
+):
+    tried = []
+    real = C._Worker.run
+
+    def run(self, slot):
+        tried.append((slot.key, self.cfg.max_attempts))
+        if slot.index == 1:  # this slot's expert never succeeds
+            return {
+                "slot": slot.key,
+                "ok": False,
+                "attempts": self.cfg.max_attempts,
+                "files": [],
+                "steps": 0,
+                "seconds": 0.0,
+            }
+        return real(self, slot)
+
+    monkeypatch.setattr(C._Worker, "run", run)
+    cfg = C.CollectConfig(
+        task="probe",
+        objects="box",
+        episodes=2,
+        image_size=32,
+        out=str(tmp_path / "ds"),
+        max_attempts=3,
+        progress=False,
+    )
+    first = C.collect(cfg)
+    assert first.gave_up == ["box/xarm7/00001"] and first.new == 1
+    tried.clear()
+    again = C.collect(cfg)
+    assert tried == [] and again.exhausted == ["box/xarm7/00001"] and not again.gave_up
+    C.collect(dataclasses.replace(cfg, max_attempts=4))
+    assert tried == [("box/xarm7/00001", 4)]

@@ -11,7 +11,13 @@ writes
 * ``ROOT/<family>/manifest.json``: the recipe (name, version, sha256 of its content), the family's
   settings, every episode file with its sha256, size, object, seed, steps and whether it was
   perturbed, the totals (episodes, bytes, perturbed share) and the collection time;
-* ``ROOT/manifest.json``: per family the sha256 of its manifest, episodes, bytes and time.
+* ``ROOT/manifest.json``: the recipe, and per family the sha256 of its manifest, the recipe
+  version it was built with, episodes, bytes and time.
+
+A recipe may change between builds (more episodes for one family, say): each family's manifest
+records the recipe it was last built with, and a change that would alter the episodes already
+collected (sensor, image size, seeds, perturbed share...) is refused by ``vtbench collect``
+(collect into another ``--root``).
 
 A model trained on a family's set records the sha256 of that family's ``manifest.json``
 (:func:`vtbench.learning.agent.dataset_hash`), so a checkpoint names the exact data it saw.
@@ -170,7 +176,8 @@ def build_family(
             f"{family}: verification failed for {len(report.problems)} file(s): {bad}"
         )
     manifest = family_manifest(out, recipe, family, spent)
-    manifest["totals"]["slots_given_up"] = sorted(summary.gave_up)
+    exhausted = store.load_dataset_meta(out).get("exhausted_slots") or {}
+    manifest["totals"]["slots_given_up"] = sorted(exhausted)
     write_json_atomic(out / MANIFEST_NAME, manifest)
     return manifest
 
@@ -197,10 +204,6 @@ def build(
     root.mkdir(parents=True, exist_ok=True)
     top_path = root / MANIFEST_NAME
     top = json.loads(top_path.read_text()) if top_path.exists() else {}
-    if top and top.get("recipe", {}).get("sha256") not in (None, recipe.sha256):
-        raise DataBuildError(
-            f"{root} was built from another recipe ({top['recipe']}); build into another --root"
-        )
     top = {
         "format": MANIFEST_FORMAT,
         "recipe": recipe.to_dict(),
@@ -212,6 +215,7 @@ def build(
         path = root / fam / MANIFEST_NAME
         top["families"][fam] = {
             "manifest_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "recipe_sha256": manifest["recipe"]["sha256"],
             **{k: v for k, v in manifest["totals"].items() if k != "objects"},
             "this_build_seconds": round(time.perf_counter() - t0, 1),
         }

@@ -206,6 +206,11 @@ def cmd_collect(args) -> int:
     )
     if summary.gave_up:
         print("given up (retry with a larger --max-attempts): " + ", ".join(summary.gave_up[:20]))
+    if summary.exhausted:
+        print(
+            f"{len(summary.exhausted)} slot(s) skipped: an earlier run used up their seeds "
+            f"(a larger --max-attempts retries them)"
+        )
     return 0
 
 

@@ -13,6 +13,9 @@ Files: ``episodes/<object>/<embodiment>/<index>.h5`` (one per slot, written atom
 ``index.jsonl``, ``dataset.json`` (collection settings, tactile bands). Resuming = running the
 same command again: the index is rebuilt from the files, finished slots are skipped, and a slot
 interrupted mid-episode is re-run from its first attempt (its temporary file is removed), so nothing is duplicated or lost.
+A slot that failed all its ``max_attempts`` seeds is recorded in ``dataset.json``
+(``exhausted_slots``) and skipped by later runs with the same or fewer attempts: its seeds are
+fixed, so it would fail again.
 
 Seeds: ``seed_base + sha256("vtbench-collect/v1/<env>/<object>/<embodiment>/<index>/<attempt>") mod
 10**8``, i.e. in [0, 10**8) by default. Every seed is checked before any work starts against the
@@ -423,6 +426,7 @@ class CollectSummary:
     seconds: float
     steps: int
     errors: dict[str, str] = field(default_factory=dict)  # slot -> why its worker died (twice)
+    exhausted: list[str] = field(default_factory=list)  # given up by an earlier run, skipped
 
     @property
     def episodes_per_minute(self) -> float:
@@ -556,7 +560,15 @@ def collect(cfg: CollectConfig) -> CollectSummary:
             remove_stale_temp_files(root)
             entries = store.rebuild_index(root)
             done = done_slots(entries)
-            pending = [s for s in slots if s.key not in done]
+            # A slot that used up its seeds fails the same way again (its seeds are fixed): skip
+            # it unless more attempts are allowed now.
+            exhausted = dict(store.load_dataset_meta(root).get("exhausted_slots") or {})
+            skipped = [
+                s.key
+                for s in slots
+                if s.key not in done and exhausted.get(s.key, 0) >= cfg.max_attempts
+            ]
+            pending = [s for s in slots if s.key not in done and s.key not in skipped]
             if cfg.limit is not None:
                 pending = pending[: max(0, cfg.limit)]
             store.update_dataset_meta(
@@ -575,6 +587,7 @@ def collect(cfg: CollectConfig) -> CollectSummary:
                 0,
                 0.0,
                 0,
+                exhausted=skipped,
             )
             t0 = time.perf_counter()
             bar = _progress(cfg, len(slots), summary.already_done)
@@ -592,6 +605,8 @@ def collect(cfg: CollectConfig) -> CollectSummary:
                         summary.new += 1
                     else:
                         summary.gave_up.append(result["slot"])
+                        exhausted[result["slot"]] = cfg.max_attempts
+                        store.update_dataset_meta(root, exhausted_slots=exhausted)
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix(
