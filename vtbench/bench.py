@@ -77,6 +77,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="comma-separated learned agents to cost (default: every agent with checkpoints)",
     )
+    p.add_argument("--agents-only", action="store_true", help="only the learned agents' costs")
     p.add_argument("--out", type=Path, default=Path("bench.json"))
     p.set_defaults(func=run_bench)
 
@@ -428,6 +429,8 @@ def run_bench(args) -> int:
     result = {"provenance": provenance(), "envs": {}, "short": bool(args.short)}
     result["method"] = {"rounds": rounds, "workload_steps": steps, "reference": args.reference}
 
+    if args.agents_only:
+        envs = []
     for env_id in envs:
         env = gym.make(env_id, obs_mode="state")
         env.reset(seed=0)
@@ -445,7 +448,7 @@ def run_bench(args) -> int:
 
     reference = args.reference if args.reference in envs else None
     result["steps_per_s"] = {}
-    for name, workload_cls in WORKLOADS.items():
+    for name, workload_cls in WORKLOADS.items() if envs else ():
         workloads = {env_id: workload_cls(env_id, steps) for env_id in envs}
         table = result["steps_per_s"][name] = {}
         print(f"\nworkload {name}: control steps/s (x {reference or 'reference'}, x bare)")
@@ -461,12 +464,13 @@ def run_bench(args) -> int:
                 cells += f" {rate:>8.0f} (x{ref}, x{rate / bare:.2f})"
             print(f"{env_id:<18}{cells}")
 
-    result["tactile_update_us"] = tactile_update_us(50 if args.short else 500)
-    for name, us in result["tactile_update_us"].items():
-        print(f"tactile update {name:<14} {us:8.1f} us per pad")
-    result["render_ms"] = render_ms(envs[0], 10 if args.short else 100)
-    for size, ms in result["render_ms"].items():
-        print(f"render {size:<8} {ms:8.2f} ms per frame")
+    if envs:
+        result["tactile_update_us"] = tactile_update_us(50 if args.short else 500)
+        for name, us in result["tactile_update_us"].items():
+            print(f"tactile update {name:<14} {us:8.1f} us per pad")
+        result["render_ms"] = render_ms(envs[0], 10 if args.short else 100)
+        for size, ms in result["render_ms"].items():
+            print(f"render {size:<8} {ms:8.2f} ms per frame")
     agents = [a for a in args.agents.split(",") if a] if args.agents else trained_agents()
     result["agents"] = {}
     for name in agents:

@@ -7,7 +7,7 @@ Everything but the configuration is the learning core's
 
 from pathlib import Path
 
-from vtbench.baselines.dp.configuration import POLICY, TRAIN
+from vtbench.baselines.dp.configuration import INFERENCE_STEPS, POLICY, TRAIN
 
 from vtbench.learning.agent import DiffusionPolicyAgent
 
@@ -18,6 +18,7 @@ class DPAgent(DiffusionPolicyAgent):
     name = "dp"
     policy_config = POLICY
     train_config = TRAIN
+    inference_steps = INFERENCE_STEPS
     checkpoint_dir = Path(__file__).parent / "checkpoints"
 
 

@@ -14,6 +14,11 @@ Training: AdamW at lr 1e-3 with 200 warm-up steps and cosine decay (Diffusion Po
 1e-4 / 500 is tuned for hundreds of epochs on a GPU). Measured on the grasp set, dp_tactile, one
 thread: the held-out x RMSE was 0.26 / 0.15 at steps 1,000 / 2,000 with 1e-4 and 0.13 / 0.09 at
 steps 500 / 1,000 with 1e-3 (data spread 0.038).
+
+Inference: 4 DDIM steps. Measured with ``vtbench train --agent dp_tactile --task grasp
+--sweep-inference-steps 2,4,8,16`` on a grasp model after 2,500 steps (machine loaded): held-out
+x RMSE 0.067 / 0.053 / 0.053 / 0.054 and plans of 30 / 27 / 57 / 132 ms; 4 steps are as accurate
+as 16 and the only count within the 30 ms budget of a 15 Hz plan.
 """
 
 from vtbench.learning.config import ImageEncoderConfig, OptimConfig, UNetConfig
@@ -26,3 +31,4 @@ POLICY = DiffusionPolicyConfig(
     unet=UNetConfig(down_dims=(32, 64)),
 )
 TRAIN = TrainConfig(steps=6000, optim=OptimConfig(lr=1e-3, warmup_steps=200, total_steps=6000))
+INFERENCE_STEPS = 4

@@ -7,7 +7,7 @@ diffusion policy uses touch as one more input.
 
 from pathlib import Path
 
-from vtbench.baselines.dp_tactile.configuration import POLICY, TRAIN
+from vtbench.baselines.dp_tactile.configuration import INFERENCE_STEPS, POLICY, TRAIN
 
 from vtbench.learning.agent import DiffusionPolicyAgent
 
@@ -18,6 +18,7 @@ class DPTactileAgent(DiffusionPolicyAgent):
     name = "dp_tactile"
     policy_config = POLICY
     train_config = TRAIN
+    inference_steps = INFERENCE_STEPS
     checkpoint_dir = Path(__file__).parent / "checkpoints"
 
 

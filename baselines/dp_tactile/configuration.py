@@ -7,6 +7,7 @@ window enter the condition (8 x 2 x 15 = 240 features beside DP's 192). Everythi
 
 import dataclasses
 
+from vtbench.baselines.dp.configuration import INFERENCE_STEPS as DP_INFERENCE_STEPS
 from vtbench.baselines.dp.configuration import POLICY as DP_POLICY
 from vtbench.baselines.dp.configuration import TRAIN as DP_TRAIN
 
@@ -23,3 +24,4 @@ POLICY = dataclasses.replace(
     pca=PCAConfig(components=15),
 )
 TRAIN = DP_TRAIN
+INFERENCE_STEPS = DP_INFERENCE_STEPS

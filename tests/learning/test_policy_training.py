@@ -199,3 +199,36 @@ def test_tactile_reaches_the_action_only_when_configured():
         a = policy.sample(batch, torch.Generator().manual_seed(1))
         b = policy.sample(pressed, torch.Generator().manual_seed(1))
         assert (not torch.equal(a, b)) == sees_touch
+
+
+def test_the_inference_sweep_repeats_the_trainers_held_out_error(trained, probe_dataset):
+    out, summary = trained
+    rows = TinyAgent.sweep_inference_steps(probe_dataset, out / "model.pt", [2, 10], repeats=2)
+    assert [r["steps"] for r in rows] == [2, 10]
+    assert np.allclose(rows[1]["rmse"], summary["eval"]["rmse"], atol=1e-5)
+    assert all(r["plan_ms"] > 0 for r in rows)
+
+
+def test_an_installed_model_is_run_by_default_and_costed_by_the_bench(trained, tmp_path):
+    from vtbench import bench
+    from vtbench.agents.registry import make_agent, register_agent, unregister_agent
+
+    out, _ = trained
+
+    class Installed(TinyAgent):
+        name = "tiny_installed"
+        checkpoint_dir = tmp_path / "checkpoints"
+
+    dest = Installed.install(out / "model.pt", "probe")
+    assert dest == tmp_path / "checkpoints" / "probe.pt"
+    register_agent("tiny_installed", Installed)
+    try:
+        agent = make_agent("tiny_installed")
+        assert agent.default_checkpoint == Installed.checkpoint_dir
+        assert agent.training_provenance()["probe"]["file"] == "probe.pt"
+        assert "tiny_installed" in bench.trained_agents()
+        row = bench.agent_costs("tiny_installed", plans=2)["probe"]
+        assert row["parameters"] > 0 and row["plan_ms"] > 0 and row["control_step_ms"] > 0
+        assert row["train_steps"] == 20
+    finally:
+        unregister_agent("tiny_installed")

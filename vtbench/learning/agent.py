@@ -96,6 +96,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
     policy_config: ClassVar[DiffusionPolicyConfig] = DiffusionPolicyConfig()
     train_config: ClassVar[TrainConfig] = TrainConfig()
     checkpoint_dir: ClassVar[Path | None] = None  # the agent folder's committed checkpoints
+    inference_steps: ClassVar[int | None] = None  # DDIM steps at run time (None: the checkpoint's)
 
     def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
         obs = self.policy_config.observation
@@ -127,7 +128,8 @@ class DiffusionPolicyAgent(ChunkedAgent):
         keys = dict.fromkeys(k for m in self.models.values() for k in m.config.observation.keys)
         self.features = tuple(keys)
         self.env_kwargs = {"obs_mode": "rgb_tactile", "image_size": sizes.pop()}
-        self.inference_steps = inference_steps
+        if inference_steps is not None:
+            self.inference_steps = int(inference_steps)
         self.active: LoadedPolicy | None = None
 
     @property
@@ -272,6 +274,48 @@ class DiffusionPolicyAgent(ChunkedAgent):
         if install:
             summary["installed"] = str(cls.install(Path(out) / MODEL_NAME, family))
         return summary
+
+    @classmethod
+    def sweep_inference_steps(
+        cls, data: str | Path, model: str | Path, steps: list[int], repeats: int = 20
+    ) -> list[dict[str, Any]]:
+        """Held-out RMSE and plan latency of a trained model for each DDIM step count.
+
+        The windows and the sampling noise are the trainer's held-out ones, so the row of the
+        trained step count repeats the last entry of ``eval.csv``; the latency is the median of
+        ``repeats`` plans of one window (encoding included) on one thread.
+        """
+        import time
+
+        from vtbench.data.torch_dataset import WindowDataset, dataset_files
+        from vtbench.learning.trainer import collate, eval_indices, held_out_rmse
+
+        loaded = LoadedPolicy(Path(model))
+        obs = loaded.config.observation
+        split = "test" if dataset_files(data, "test") else "train"
+        val = WindowDataset(
+            data,
+            split,
+            visual_keys=obs.visual_keys,
+            tactile_keys=obs.tactile_keys,
+            proprio_key=obs.proprio_key,
+            action_chunk=loaded.config.chunk,
+        )
+        cfg = config_from_dict(TrainConfig, loaded.checkpoint.configs["train"])
+        idx = eval_indices(cfg, len(val))
+        one = collate(val, idx[:1])
+        rows = []
+        for n in steps:
+            rmse = held_out_rmse(loaded.policy, val, idx, cfg.seed, n)
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                loaded.policy.sample(one, torch.Generator().manual_seed(0), n)
+                times.append(time.perf_counter() - t0)
+            rows.append(
+                {"steps": n, "rmse": rmse.tolist(), "plan_ms": 1e3 * float(np.median(times))}
+            )
+        return rows
 
     @classmethod
     def install(cls, model: Path, family: str) -> Path:

@@ -31,6 +31,13 @@ def add_commands(sub) -> None:
         action="store_true",
         help="copy the final model into the agent's checkpoints folder as FAMILY.pt",
     )
+    p.add_argument(
+        "--sweep-inference-steps",
+        default=None,
+        metavar="N,N,...",
+        help="do not train: print the held-out RMSE and plan latency of OUT/model.pt for each "
+        "DDIM step count",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
@@ -47,6 +54,17 @@ def cmd_train(args) -> int:
         return 2
     data = Path(args.data or DEFAULT_DATA.format(family=args.task))
     out = Path(args.out or DEFAULT_OUT.format(agent=args.agent, family=args.task))
+    if args.sweep_inference_steps:
+        from vtbench.learning.trainer import ACTION_NAMES, MODEL_NAME
+
+        steps = [int(n) for n in args.sweep_inference_steps.split(",") if n]
+        rows = factory.sweep_inference_steps(data, out / MODEL_NAME, steps)
+        print("| DDIM steps | plan (ms) | " + " | ".join(f"RMSE {n}" for n in ACTION_NAMES) + " |")
+        print("| --- " * (2 + len(ACTION_NAMES)) + "|")
+        for r in rows:
+            cells = " | ".join(f"{v:.4f}" for v in r["rmse"])
+            print(f"| {r['steps']} | {r['plan_ms']:.1f} | {cells} |")
+        return 0
     summary = factory.train(
         family=args.task,
         data=data,

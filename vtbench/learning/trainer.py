@@ -116,11 +116,7 @@ class Trainer:
         self.evals: list[dict[str, Any]] = []
         self.seconds = 0.0
         self.spread = action_spread(train_set)
-        self.eval_indices = np.sort(
-            np.random.default_rng([config.seed, 0xE7A1]).choice(
-                len(val_set), min(config.eval_windows, len(val_set)), replace=False
-            )
-        )
+        self.eval_indices = eval_indices(config, len(val_set))
 
     # -- state -------------------------------------------------------------------------------
     def save(self) -> None:
@@ -263,26 +259,14 @@ class Trainer:
         }
 
     # -- held-out error ----------------------------------------------------------------------
-    @torch.no_grad()
     def evaluate(self) -> dict[str, Any]:
         """RMSE of the EMA model's first chunk action vs the demonstration, per dimension."""
-        model = self.ema.model.eval()
-        norm = self.val_set.normalizer
-        errors = []
-        for start in range(0, len(self.eval_indices), 64):
-            idx = self.eval_indices[start : start + 64]
-            batch = collate(self.val_set, idx)
-            gen = torch.Generator().manual_seed(int(self.config.seed) + start)
-            pred = model.sample(batch, gen)
-            pred_raw = norm.unnormalize_action(pred[:, 0].numpy())
-            true_raw = norm.unnormalize_action(batch["action"][:, 0].numpy())
-            errors.append(pred_raw - true_raw)
-        err = np.concatenate(errors)
+        rmse = held_out_rmse(self.ema.model, self.val_set, self.eval_indices, self.config.seed)
         row = {
             "step": self.step,
-            "rmse": np.sqrt((err**2).mean(0)).round(6).tolist(),
+            "rmse": rmse.round(6).tolist(),
             "spread": self.spread.round(6).tolist(),
-            "windows": len(err),
+            "windows": len(self.eval_indices),
         }
         self.evals.append(row)
         return row
@@ -320,6 +304,30 @@ class Trainer:
 
 
 ACTION_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
+
+
+def eval_indices(config: TrainConfig, n: int) -> np.ndarray:
+    """The held-out windows the open-loop error is measured on (fixed by the seed)."""
+    rng = np.random.default_rng([config.seed, 0xE7A1])
+    return np.sort(rng.choice(n, min(config.eval_windows, n), replace=False))
+
+
+@torch.no_grad()
+def held_out_rmse(policy, dataset, indices, seed: int, steps: int | None = None) -> np.ndarray:
+    """Per-dimension RMSE (env action units) of the first sampled action of each window's chunk
+    against the demonstrated one; the sampling noise is fixed by ``seed``."""
+    policy.eval()
+    norm = dataset.normalizer
+    errors = []
+    for start in range(0, len(indices), 64):
+        batch = collate(dataset, indices[start : start + 64])
+        gen = torch.Generator().manual_seed(int(seed) + start)
+        pred = policy.sample(batch, gen, steps)
+        pred_raw = norm.unnormalize_action(pred[:, 0].numpy())
+        true_raw = norm.unnormalize_action(batch["action"][:, 0].numpy())
+        errors.append(pred_raw - true_raw)
+    err = np.concatenate(errors)
+    return np.sqrt((err**2).mean(0))
 
 
 def action_spread(dataset) -> np.ndarray:
