@@ -360,7 +360,7 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
     The plan latency is the median time of ``plan`` on a real observation window (one 15 Hz
     chunk); the control-step cost is the mean time of ``act`` over whole plan periods (the plan
     amortised over its 4 control steps plus the interpolation), env stepping excluded; memory is
-    the resident-set growth of building the agent with all its checkpoints.
+    the resident set of the process running the env and the agent (torch included).
     """
     import gymnasium as gym
 
@@ -368,20 +368,21 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
     from vtbench.agents.registry import make_agent
     from vtbench.core.registry import get_task
 
-    before = rss_mb()
     agent = make_agent(name)
-    memory = rss_mb() - before
     rows = {}
     for family, model in sorted(agent.models.items()):
         env = gym.make(get_task(family).env_id(), **agent.env_kwargs)
         obs, _ = env.reset(seed=0)
         agent.reset(episode_spec(env), 0)
         act_times, plan_times = [], []
-        for _ in range(4 * plans):
+        for i in range(4 * plans):
             t0 = time.perf_counter()
             action = agent.act(obs)
             act_times.append(time.perf_counter() - t0)
-            obs, *_ = env.step(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:  # a failed episode: start the next one
+                obs, _ = env.reset(seed=i + 1)
+                agent.reset(episode_spec(env), i + 1)
         window = agent.history.window()
         for _ in range(plans):
             t0 = time.perf_counter()
@@ -396,7 +397,7 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
             "train_steps": ckpt.extra.get("step"),
             "plan_ms": 1e3 * float(np.median(plan_times)),
             "control_step_ms": 1e3 * float(np.mean(act_times)),
-            "agent_memory_mb": memory,
+            "process_rss_mb": rss_mb(),
         }
     return rows
 
@@ -479,8 +480,8 @@ def run_bench(args) -> int:
             print(
                 f"agent {name:<12} {family:<9} {r['parameters'] / 1e6:.2f}M params, "
                 f"{r['checkpoint_mb']:.1f} MB, trained {r['train_minutes']:.0f} min, plan "
-                f"{r['plan_ms']:.1f} ms, control step {r['control_step_ms']:.1f} ms, memory "
-                f"{r['agent_memory_mb']:.0f} MiB"
+                f"{r['plan_ms']:.1f} ms, control step {r['control_step_ms']:.1f} ms, process "
+                f"{r['process_rss_mb']:.0f} MiB"
             )
     if args.eval:
         result["eval_episodes_per_min"] = eval_throughput(args.short)
