@@ -232,3 +232,11 @@ def test_an_installed_model_is_run_by_default_and_costed_by_the_bench(trained, t
         assert row["train_steps"] == 20
     finally:
         unregister_agent("tiny_installed")
+
+
+def test_train_without_a_dataset_says_how_to_build_it(tmp_path, capsys):
+    from vtbench.cli import main
+
+    code = main(["train", "--agent", "dp", "--task", "grasp", "--data", str(tmp_path / "none")])
+    assert code == 2
+    assert "vtbench data build --families grasp" in capsys.readouterr().err

@@ -65,15 +65,19 @@ def cmd_train(args) -> int:
             cells = " | ".join(f"{v:.4f}" for v in r["rmse"])
             print(f"| {r['steps']} | {r['plan_ms']:.1f} | {cells} |")
         return 0
-    summary = factory.train(
-        family=args.task,
-        data=data,
-        out=out,
-        steps=args.steps,
-        resume=args.resume,
-        seed=args.seed,
-        install=args.install,
-        progress=not args.no_progress,
-    )
+    try:
+        summary = factory.train(
+            family=args.task,
+            data=data,
+            out=out,
+            steps=args.steps,
+            resume=args.resume,
+            seed=args.seed,
+            install=args.install,
+            progress=not args.no_progress,
+        )
+    except (FileNotFoundError, FileExistsError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps(summary, indent=2))
     return 0
