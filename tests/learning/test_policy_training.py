@@ -240,3 +240,14 @@ def test_train_without_a_dataset_says_how_to_build_it(tmp_path, capsys):
     code = main(["train", "--agent", "dp", "--task", "grasp", "--data", str(tmp_path / "none")])
     assert code == 2
     assert "vtbench data build --families grasp" in capsys.readouterr().err
+
+
+def test_config_overrides_are_applied_and_unknown_fields_named():
+    from vtbench.learning.agent import with_overrides
+
+    over = {"train.optim.lr": 3e-4, "policy.image.blocks": [1, 1, 1], "other.x": 1}
+    train = with_overrides(TinyAgent.train_config, "train", over)
+    assert train.optim.lr == 3e-4 and train.steps == TinyAgent.train_config.steps
+    assert with_overrides(TINY, "policy", over).image.blocks == (1, 1, 1)
+    with pytest.raises(ValueError, match="no field 'lrr'"):
+        with_overrides(TinyAgent.train_config, "train", {"train.optim.lrr": 1.0})

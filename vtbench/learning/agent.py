@@ -190,8 +190,15 @@ class DiffusionPolicyAgent(ChunkedAgent):
         seed: int | None = None,
         install: bool = False,
         progress: bool = True,
+        overrides: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
-        """Trains this agent's policy on one family's demonstration set (see the module doc)."""
+        """Trains this agent's policy on one family's demonstration set (see the module doc).
+
+        ``overrides`` maps dotted config paths to values, ``policy.<field>...`` for the
+        :class:`DiffusionPolicyConfig` and ``train.<field>...`` for the :class:`TrainConfig`
+        (e.g. ``{"train.optim.lr": 1e-4, "policy.image.blocks": [1, 1, 1, 1]}``): ablations
+        without editing the agent folder; the checkpoint records the configs used.
+        """
         import dataclasses
 
         from vtbench.data import store
@@ -206,8 +213,8 @@ class DiffusionPolicyAgent(ChunkedAgent):
             )
         if meta.get("task") != family:
             raise ValueError(f"{data} holds {meta.get('task')!r} demonstrations, not {family!r}")
-        pc = cls.policy_config
-        cfg = cls.train_config
+        pc = with_overrides(cls.policy_config, "policy", overrides)
+        cfg = with_overrides(cls.train_config, "train", overrides)
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=int(steps))
         if seed is not None:
@@ -330,6 +337,30 @@ class DiffusionPolicyAgent(ChunkedAgent):
         shutil.copyfile(model, dest)
         shutil.copyfile(sidecar_path(model), sidecar_path(dest))
         return dest
+
+
+def with_overrides(config, prefix: str, overrides: dict[str, Any] | None):
+    """``config`` with the ``<prefix>.a.b`` entries of ``overrides`` set (unknown fields named)."""
+    from vtbench.learning.config import config_to_dict
+
+    mine = {
+        k[len(prefix) + 1 :]: v for k, v in (overrides or {}).items() if k.startswith(prefix + ".")
+    }
+    if not mine:
+        return config
+    data = config_to_dict(config)
+    for path, value in mine.items():
+        node, *rest = path.split(".")
+        target = data
+        for part in [node, *rest][:-1]:
+            if not isinstance(target.get(part), dict):
+                raise ValueError(f"{prefix}.{path}: {part!r} is not a config section")
+            target = target[part]
+        leaf = [node, *rest][-1]
+        if leaf not in target:
+            raise ValueError(f"{prefix}.{path}: no field {leaf!r} (fields: {', '.join(target)})")
+        target[leaf] = value
+    return config_from_dict(type(config), data)
 
 
 def tactile_fit_frames(dataset, seed: int) -> dict[str, np.ndarray]:

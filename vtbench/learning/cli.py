@@ -38,6 +38,14 @@ def add_commands(sub) -> None:
         help="do not train: print the held-out RMSE and plan latency of OUT/model.pt for each "
         "DDIM step count",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a config field: policy.<field>... or train.<field>... (VALUE parsed as "
+        "JSON if it can be), e.g. --set train.optim.lr=1e-4 --set policy.image.blocks=[1,1,1,1]",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
@@ -75,9 +83,23 @@ def cmd_train(args) -> int:
             seed=args.seed,
             install=args.install,
             progress=not args.no_progress,
+            overrides=_overrides(args.set),
         )
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _overrides(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"error: expected PATH=VALUE, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
