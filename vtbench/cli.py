@@ -40,6 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def parse_key_values(pairs: list[str], flag: str) -> dict:
+    """``KEY=VALUE`` command-line pairs as a dict, VALUE parsed as JSON where it can be."""
+    import json
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} {pair!r} must look like KEY=VALUE")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
 def _version() -> str:
     from vtbench import __version__
 

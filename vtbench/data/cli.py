@@ -7,21 +7,9 @@ stays fast and works without the data extras installed.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-
-def _kv(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"error: expected KEY=VALUE, got {pair!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
+from vtbench.cli import parse_key_values
 
 
 def add_commands(sub) -> None:
@@ -172,6 +160,10 @@ def _err(msg: str) -> int:
 def cmd_collect(args) -> int:
     from vtbench.data.collect import CollectConfig, SeedOverlapError, collect
 
+    try:
+        env_kwargs = parse_key_values(args.set, "--set")
+    except ValueError as exc:
+        return _err(str(exc))
     cfg = CollectConfig(
         task=args.task,
         out=args.out,
@@ -187,7 +179,7 @@ def cmd_collect(args) -> int:
         obs_mode=args.obs_mode,
         max_episode_steps=args.max_episode_steps,
         seed_base=args.seed_base,
-        env_kwargs=_kv(args.set),
+        env_kwargs=env_kwargs,
         progress=not args.no_progress,
         label=not args.no_label,
         limit=args.limit,

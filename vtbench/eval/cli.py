@@ -9,6 +9,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from vtbench.cli import parse_key_values
+
 LIST_WHAT = ("envs", "objects", "sensors", "agents", "protocols")
 
 
@@ -122,19 +124,6 @@ def _error(msg: str) -> int:
     return 2
 
 
-def _options(pairs: list[str], flag: str = "--agent-option") -> dict:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{flag} {pair!r} must look like KEY=VALUE")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
-
-
 def cmd_evaluate(args) -> int:
     from vtbench.agents.registry import get_agent_factory
     from vtbench.core.errors import UnknownNameError
@@ -145,7 +134,7 @@ def cmd_evaluate(args) -> int:
     try:
         get_agent_factory(args.agent)  # an unknown agent fails before anything starts
         protocol = get_protocol(args.protocol)
-        overrides = _options(args.env, "--env")
+        overrides = parse_key_values(args.env, "--env")
         if args.max_episode_steps is not None:
             overrides["max_episode_steps"] = int(args.max_episode_steps)
         worklist = build_work_list(protocol, args.tasks, args.settings, overrides)
@@ -188,7 +177,7 @@ def _evaluate_interruptibly(caught, out, worklist, evaluate, args):
             worklist,
             args.agent,
             args.checkpoint,
-            _options(args.agent_option),
+            parse_key_values(args.agent_option, "--agent-option"),
             args.backend,
             args.workers,
             out,

@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from vtbench.cli import parse_key_values
+
 DEFAULT_DATA = "runs/data/standard/{family}"
 DEFAULT_OUT = "runs/train/{agent}/{family}"
 
@@ -83,23 +85,10 @@ def cmd_train(args) -> int:
             seed=args.seed,
             install=args.install,
             progress=not args.no_progress,
-            overrides=_overrides(args.set),
+            overrides=parse_key_values(args.set, "--set"),
         )
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
     return 0
-
-
-def _overrides(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"error: expected PATH=VALUE, got {pair!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
