@@ -45,23 +45,29 @@ def test_config_round_trips_and_names_its_agent(name):
     assert config.chunk == 6
 
 
-@pytest.mark.parametrize("name", sorted(LEARNED))
-def test_committed_checkpoints_load_and_match_the_standard_recipe(name):
+COMMITTED = [
+    (name, path)
+    for name, cls in sorted(LEARNED.items())
+    if cls.checkpoint_dir is not None
+    for path in sorted(cls.checkpoint_dir.glob("*.pt"))
+]
+
+
+def test_the_diffusion_baselines_ship_checkpoints():
+    assert {"dp", "dp_tactile"} <= {name for name, _ in COMMITTED}
+
+
+@pytest.mark.parametrize(("name", "path"), COMMITTED, ids=[f"{n}-{p.stem}" for n, p in COMMITTED])
+def test_committed_checkpoints_load_and_match_the_standard_recipe(name, path):
     cls = LEARNED[name]
-    files = sorted(cls.checkpoint_dir.glob("*.pt")) if cls.checkpoint_dir else []
-    if not files:
-        pytest.skip(f"{name} has no committed checkpoints yet")
-    agent = cls()
-    recipe = load_recipe("standard")
-    for path in files:
-        model = agent.models[path.stem]
-        ctx = model.context
-        settings = recipe.settings(path.stem)
-        assert ctx.family == path.stem
-        assert (ctx.sensor, ctx.embodiment) == (settings["sensor"], settings["embodiment"])
-        assert ctx.image_size == (settings["image_size"],) * 2
-        assert model.checkpoint.storage_dtype == "float16"
-        assert model.config == cls.policy_config, f"{path} was trained with another config"
+    model = cls(checkpoint=path).models[path.stem]
+    ctx = model.context
+    settings = load_recipe("standard").settings(path.stem)
+    assert ctx.family == path.stem
+    assert (ctx.sensor, ctx.embodiment) == (settings["sensor"], settings["embodiment"])
+    assert ctx.image_size == (settings["image_size"],) * 2
+    assert model.checkpoint.storage_dtype == "float16"
+    assert model.config == cls.policy_config, f"{path} was trained with another config"
 
 
 def test_committed_checkpoints_fit_the_size_budget():
