@@ -367,10 +367,17 @@ def tactile_fit_frames(dataset, seed: int) -> dict[str, np.ndarray]:
     """Up to :data:`PCA_FIT_FRAMES` standardised tactile frames per pad from the training set."""
     out = {}
     for key in dataset.tactile_keys:
-        frames = np.concatenate([ep.streams[key].data for ep in dataset.episodes])
+        streams = [ep.streams[key].data for ep in dataset.episodes]
+        starts = np.cumsum([0] + [len(x) for x in streams])
+        total = int(starts[-1])
         rng = np.random.default_rng([int(seed), 0xFC])
-        if len(frames) > PCA_FIT_FRAMES:
-            frames = frames[np.sort(rng.choice(len(frames), PCA_FIT_FRAMES, replace=False))]
+        if total > PCA_FIT_FRAMES:
+            # Gather the chosen frames episode by episode rather than copying every frame first.
+            idx = np.sort(rng.choice(total, PCA_FIT_FRAMES, replace=False))
+            ep_of = np.searchsorted(starts, idx, side="right") - 1
+            frames = np.stack([streams[e][i - starts[e]] for e, i in zip(ep_of, idx, strict=True)])
+        else:
+            frames = np.concatenate(streams)
         out[key] = dataset.normalizer.standardize(key, frames.astype(np.float32))
     return out
 
