@@ -40,6 +40,28 @@ def test_render(board):
     assert "Reference: the paper's real-robot results" in text and "0.80" in text
 
 
+def test_render_marks_agents_not_significantly_worse_than_the_best(board, tmp_path):
+    d, path, doc = copy_board(board, tmp_path)
+    path.unlink()
+    for name, won in (("winner", True), ("loser", False)):
+        copy = json.loads(json.dumps(doc))
+        copy["agent"]["name"] = name
+        for r in copy["records"]:
+            r["success"] = won
+        for c in copy["table"]:
+            c["successes"], c["success_rate"] = c["n"] * won, float(won)
+        (d / "results" / f"{name}-ci.json").write_text(json.dumps(copy))
+    rows = {}  # the success table's row per agent (the provenance table repeats the names)
+    for line in leaderboard.render(d).read_text().splitlines():
+        if line.startswith(("| winner |", "| loser |")):
+            rows.setdefault(line.split(" | ")[0], line)
+    assert sum(r["task"] == "probe" for r in doc["records"]) == 3
+    # 3 of 3 against 0 of 3 on the same seeds: exact McNemar p = 0.25, so both stay marked;
+    # a cell that only one agent ran is not marked.
+    assert "| **1.00" in rows["| winner"] and "| **0.00" in rows["| loser"]
+    assert "| not run |" in rows["| winner"] and "**not run**" not in rows["| winner"]
+
+
 def test_check_passes_on_unchanged_results(board, capsys):
     assert main(["leaderboard", "check", "--dir", str(board)]) == 0
     out = capsys.readouterr().out

@@ -117,6 +117,17 @@ def add_commands(sub) -> None:
     a.add_argument("run", help="run directory (or its results.json)")
     a.add_argument("--no-render", action="store_true", help="do not re-render the README")
     a.set_defaults(func=cmd_leaderboard_add)
+    cmp = lb_sub.add_parser(
+        "compare",
+        parents=[common],
+        help="paired per-cell comparison of two agents on identical seeds (exact McNemar test)",
+    )
+    cmp.add_argument("a", help="agent name (its committed results) or a results file / run dir")
+    cmp.add_argument("b", help="the other agent, the same way")
+    cmp.add_argument("--protocol", default="paper", help="protocol of committed results by name")
+    cmp.add_argument("--alpha", type=float, default=0.05, help="significance level")
+    cmp.add_argument("--json", action="store_true", help="print JSON instead of Markdown")
+    cmp.set_defaults(func=cmd_leaderboard_compare)
 
 
 def _error(msg: str) -> int:
@@ -470,4 +481,17 @@ def cmd_leaderboard_add(args) -> int:
     print(f"added {dest}")
     if not args.no_render:
         print(f"wrote {render(args.dir)}")
+    return 0
+
+
+def cmd_leaderboard_compare(args) -> int:
+    from vtbench.eval.compare import comparison, comparison_markdown, resolve_results
+    from vtbench.eval.leaderboard import load_results
+
+    try:
+        docs = [load_results(resolve_results(r, args.protocol, args.dir)) for r in (args.a, args.b)]
+        result = comparison(*docs, alpha=args.alpha)
+    except (ValueError, FileNotFoundError) as exc:
+        return _error(str(exc))
+    print(json.dumps(result, indent=2) if args.json else comparison_markdown(result))
     return 0

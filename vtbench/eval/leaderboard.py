@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vtbench.eval.compare import not_worse_than_best
 from vtbench.eval.protocols import (
     PAPER_COLUMNS,
     PROTOCOLS,
@@ -221,6 +222,11 @@ def render(directory: str | Path | None = None) -> Path:
         "`vtbench leaderboard check --require-exact`, which re-runs every committed `ci` result "
         "and compares it bit-exactly.",
         "",
+        "In a column that two or more agents ran, **bold** marks the agents not significantly "
+        "worse than the column's best (two-sided exact McNemar test at 0.05 on the episodes "
+        "both ran, which share seeds; `vtbench leaderboard compare A B` prints the paired "
+        "counts).",
+        "",
     ]
     if not order:
         lines += ["No results have been committed yet.", ""]
@@ -234,13 +240,16 @@ def render(directory: str | Path | None = None) -> Path:
             f"Protocol hash `{proto['hash']}`. {proto.get('description', '')}",
             "",
         ]
+        marked = not_worse_than_best(group)
         body = []
         for doc in group:
             cells = {c["column"]: c for c in doc["table"]}
-            row = [doc["agent"]["name"]]
+            name = doc["agent"]["name"]
+            row = [name]
             for col in cols:
                 c = cells.get(col)
-                row.append(success_text(c) if c is not None else "not run")
+                text = success_text(c) if c is not None else "not run"
+                row.append(f"**{text}**" if name in marked.get(col, ()) else text)
             body.append(row)
         lines += [markdown_table(["Method / setting", *cols], body), ""]
         lines += [
