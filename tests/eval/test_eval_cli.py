@@ -41,7 +41,14 @@ def test_list(what, capsys):
 def test_list_json(capsys):
     assert main(["list", "protocols", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert [r["protocol"] for r in rows] == ["paper", "full", "quick", "ci"]
+    assert [r["protocol"] for r in rows] == [
+        "paper",
+        "full",
+        "quick",
+        "ci",
+        "transfer-sensor",
+        "transfer-embodiment",
+    ]
     assert all(len(r["hash"]) == 64 for r in rows)
 
 

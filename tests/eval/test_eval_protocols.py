@@ -22,6 +22,8 @@ PINNED = {
     "full": "0b25382731cd27d18214e2d6e1ef9df6c4d9053fd9f753cdbd26806229abf921",
     "quick": "eaa56e2debddf4950958e2a7d2646ffc9bec03d4c1af919de61448c502d96198",
     "ci": "1932584f075333afb6d21c76a6b71e9a1e7dc6375bfec50a3384c3461eea2a6e",
+    "transfer-sensor": "17c2f0acb08c56e8ff6b106565052f13c0224ba06598621448bd13c0c16dab79",
+    "transfer-embodiment": "3b7fa98f55abc10a20022facf114f1fca79810aea362fcf23ca8d5dae49c4591",
 }
 
 # The paper's evaluation objects (its object table).
@@ -228,3 +230,46 @@ def test_a_protocol_file_may_not_take_a_builtin_name(tmp_path):
     path.write_text(json.dumps(P.PROTOCOLS["quick"].to_dict()))
     with pytest.raises(ValueError, match="built-in protocol"):
         P.get_protocol(str(path))
+
+
+def test_transfer_targets_are_the_registered_sensors_and_embodiments():
+    from vtbench.sensors.specs import SENSORS
+    from vtbench.sim.embodiments import EMBODIMENTS
+
+    assert set(P.SENSORS) == set(SENSORS) and set(P.EMBODIMENTS) == set(EMBODIMENTS)
+
+
+@pytest.mark.parametrize(
+    "name,field,targets",
+    [
+        ("transfer-sensor", "sensor", P.SENSORS),
+        ("transfer-embodiment", "embodiment", P.EMBODIMENTS),
+    ],
+)
+def test_a_transfer_protocol_runs_the_same_episodes_once_per_target(name, field, targets):
+    proto = P.PROTOCOLS[name]
+    assert proto.settings == targets and proto.transfer == field
+    wl = P.build_work_list(name)
+    per_object = sum(len(EVAL_OBJECTS[t]) for t in P.FAMILIES) * P.TRANSFER_TRIALS
+    assert len(wl.items) == per_object * len(targets)
+    assert wl.columns == [(t, s) for t in P.FAMILIES for s in targets]
+    by_target = collections.defaultdict(dict)
+    for item in wl.items:
+        assert item.env_kwargs[field] == item.setting and item.transfer == (field,)
+        by_target[item.setting][(item.task, item.object, item.trial)] = item.seed
+    first = by_target[targets[0]]
+    assert all(by_target[t] == first for t in targets)  # paired across targets
+    assert len(set(first.values())) == len(first)
+    with pytest.raises(UnknownNameError, match="'O'"):
+        P.build_work_list(name, settings="O")
+    restored = P.protocol_from_dict({**proto.to_dict(), "name": f"my-{name}"})
+    assert (restored.settings, restored.transfer) == (proto.settings, proto.transfer)
+
+
+def test_the_paper_settings_leave_no_transfer_trace():
+    """O/G/P protocols hash and list their items as before transfer protocols existed."""
+    for name in ("paper", "full", "quick", "ci"):
+        content = P.PROTOCOLS[name].content()
+        assert "settings" not in content and "transfer" not in content
+    item = P.build_work_list("ci").items[0]
+    assert "transfer" not in item.to_dict() and P.WorkItem.from_dict(item.to_dict()) == item

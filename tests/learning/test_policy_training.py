@@ -162,6 +162,48 @@ def test_a_checkpoint_for_another_sensor_or_family_is_refused_at_reset(trained):
     env.close()
 
 
+class TinyVisionAgent(TinyAgent):
+    """The tiny policy without touch (as DP is to DP+tactile)."""
+
+    name = "tiny_vision"
+    policy_config = dataclasses.replace(TINY, observation=ObservationConfig())
+
+
+def test_a_transfer_evaluation_lifts_the_context_check_only_where_the_model_can_run(
+    trained, probe_dataset, tmp_path
+):
+    from vtbench.eval.protocols import build_work_list
+    from vtbench.eval.runner import run_episode
+
+    out, _ = trained
+    with pytest.warns(UserWarning, match="no held-out"):
+        TinyVisionAgent.train("probe", probe_dataset, tmp_path / "vision", progress=False)
+    tactile = TinyAgent(checkpoint=out / "model.pt")
+    vision = TinyVisionAgent(checkpoint=tmp_path / "vision" / "model.pt")
+    overrides = {"max_episode_steps": 6, "obs_mode": "rgb_tactile", "image_size": 32}
+    for protocol, target in (
+        ("transfer-sensor", "gelsight_mini"),
+        ("transfer-embodiment", "tacumi"),
+    ):
+        wl = build_work_list(protocol, tasks="probe", settings=target, overrides=overrides)
+        item = wl.items[0]
+        field = protocol.removeprefix("transfer-")
+        assert item.transfer == (field,) and item.env_kwargs[field] == target
+        env = gym.make(item.env_id, **item.env_kwargs)
+        for agent in (tactile, vision):  # outside a transfer protocol the mismatch is refused
+            with pytest.raises(
+                CheckpointMismatchError, match=f"{field} '.*' \\(requested '{target}'"
+            ):
+                agent.reset(episode_spec(env), 0)
+        assert run_episode(env, vision, item)["steps"] == 6  # vision reads no lattice
+        if field == "sensor":  # a tactile model would be fed gelsight_mini's lattice: refused
+            with pytest.raises(CheckpointMismatchError, match="xense's 35x20 marker lattice"):
+                run_episode(env, tactile, item)
+        else:  # the same sensor on another embodiment: transfer is what is measured
+            assert run_episode(env, tactile, item)["steps"] == 6
+        env.close()
+
+
 def test_a_truncated_or_foreign_checkpoint_names_the_file(trained, tmp_path):
     out, _ = trained
     bad = tmp_path / "model.pt"

@@ -25,6 +25,8 @@ class EpisodeSpec:
     tactile_hz: float
     action_scale: dict[str, float]
     observation_keys: tuple[str, ...]
+    # ``"transfer"``: the training-context fields (``sensor``, ``embodiment``) the evaluation
+    # varies on purpose (a transfer protocol); absent otherwise.
     extra: dict[str, Any] = field(default_factory=dict)
 
 

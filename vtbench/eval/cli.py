@@ -46,7 +46,11 @@ def add_commands(sub) -> None:
         "(VALUE parsed as JSON if it can be; recorded)",
     )
     ev.add_argument("--tasks", default=None, help="comma-separated tasks (default: the protocol's)")
-    ev.add_argument("--settings", default=None, help="comma-separated settings among O,G,P")
+    ev.add_argument(
+        "--settings",
+        default=None,
+        help="comma-separated settings (O,G,P; a transfer protocol's targets)",
+    )
     ev.add_argument("--backend", default="local", choices=("local", "process", "ray"))
     ev.add_argument("--workers", type=int, default=1, help="worker processes / Ray actors")
     ev.add_argument("--ray-address", default=None, help="address of an existing Ray cluster")

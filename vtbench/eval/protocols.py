@@ -51,6 +51,13 @@ SEED_SCHEME = "sha256(protocol/task/setting/object/trial) mod range, v1"
 FAMILIES = ("wipe", "peel", "cut", "assembly", "grasp", "adjust")
 DEV_TASKS = ("probe",)
 SETTINGS = ("O", "G", "P")
+# The training-context fields a transfer protocol may vary, and their values (a test checks these
+# against the sensor and embodiment registries).
+TRANSFER_FIELDS = ("sensor", "embodiment")
+SENSORS = ("xense", "gelsight_mini", "tac3d")
+EMBODIMENTS = ("xarm7", "tacumi")
+TRANSFER_TRIALS = 5  # per evaluation object and target: half the paper's O count, CPU-sized
+TRANSFER_SEED_SETTING = "transfer"  # every target of a transfer protocol runs the same seeds
 SETTING_TITLES = {"O": "object diversity", "G": "generalisation", "P": "perturbation robustness"}
 TASK_TITLES = {
     "wipe": "Wipe",
@@ -137,8 +144,6 @@ class Rule:
     direction: str = "alternate"
 
     def __post_init__(self):
-        if self.setting not in SETTINGS:
-            raise unknown_name("setting", self.setting, SETTINGS)
         if self.objects not in ("eval", "first"):
             raise ValueError(f"rule objects={self.objects!r}; valid: eval, first")
         if self.direction not in ("alternate", "random"):
@@ -171,15 +176,34 @@ class Rule:
 
 @dataclass(frozen=True)
 class Protocol:
+    """A named, versioned, hashed list of rules.
+
+    ``settings`` are the protocol's table settings in column order (the paper's O, G, P unless a
+    protocol names its own). ``transfer`` names the training-context field a transfer protocol
+    varies on purpose (``"sensor"`` or ``"embodiment"``): each of its settings is one target
+    value, every setting runs the same seeds (so the transfer gap pairs episode by episode), and
+    its work items tell the agent that running a model outside its training value is the point
+    (:attr:`WorkItem.transfer`).
+    """
+
     name: str
     version: int
     rules: tuple[Rule, ...]
     default_tasks: tuple[str, ...]
     description: str = ""
+    settings: tuple[str, ...] = SETTINGS
+    transfer: str | None = None
+
+    def __post_init__(self):
+        for r in self.rules:
+            if r.setting not in self.settings:
+                raise unknown_name("setting", r.setting, self.settings)
+        if self.transfer not in (None, *TRANSFER_FIELDS):
+            raise unknown_name("transfer", self.transfer, TRANSFER_FIELDS)
 
     def content(self) -> dict[str, Any]:
         """What the hash covers: everything that decides the work list."""
-        return {
+        content = {
             "name": self.name,
             "version": self.version,
             "rules": [r.to_dict() for r in self.rules],
@@ -187,6 +211,12 @@ class Protocol:
             "seed_scheme": SEED_SCHEME,
             "seed_range": list(EVAL_SEED_RANGE),
         }
+        # Absent at their defaults, so the O/G/P protocols keep the hashes they always had.
+        if self.settings != SETTINGS:
+            content["settings"] = list(self.settings)
+        if self.transfer is not None:
+            content["transfer"] = self.transfer
+        return content
 
     def canonical_json(self) -> str:
         return json.dumps(self.content(), sort_keys=True, separators=(",", ":"), allow_nan=False)
@@ -207,7 +237,7 @@ class Protocol:
 
     def settings_of(self, task: str) -> tuple[str, ...]:
         found = {r.setting for r in self.rules if task in r.tasks}
-        return tuple(s for s in SETTINGS if s in found)
+        return tuple(s for s in self.settings if s in found)
 
     def columns(self, tasks=None) -> list[tuple[str, str]]:
         """Table columns: the paper's order first, then any other (task, setting) of ``tasks``."""
@@ -273,6 +303,33 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 
+def _transfer(name: str, field_name: str, targets: tuple[str, ...], description: str) -> Protocol:
+    """O-setting trials on every family (and the probe) once per target value of ``field_name``."""
+    rules = tuple(
+        Rule(t, tasks, TRANSFER_TRIALS, variants=(Variant(t, {field_name: t}),))
+        for tasks in (FAMILIES, DEV_TASKS)
+        for t in targets
+    )
+    return Protocol(name, 1, rules, FAMILIES, description, targets, field_name)
+
+
+PROTOCOLS["transfer-sensor"] = _transfer(
+    "transfer-sensor",
+    "sensor",
+    SENSORS,
+    f"cross-sensor transfer: every evaluation object {TRANSFER_TRIALS} times with each sensor "
+    "(xense, the standard sets' sensor, is the in-domain reference); the same seeds per sensor",
+)
+PROTOCOLS["transfer-embodiment"] = _transfer(
+    "transfer-embodiment",
+    "embodiment",
+    EMBODIMENTS,
+    f"cross-embodiment transfer: every evaluation object {TRANSFER_TRIALS} times on the xarm7 "
+    "and on the handheld tacumi; a model trained on one is in-domain there and transferred on "
+    "the other; the same seeds per embodiment",
+)
+
+
 def protocol_from_dict(d: dict[str, Any]) -> Protocol:
     """A protocol from its JSON content (:meth:`Protocol.content`; ``description`` optional)."""
     rules = tuple(
@@ -296,7 +353,13 @@ def protocol_from_dict(d: dict[str, Any]) -> Protocol:
             f"name, so choose another"
         )
     return Protocol(
-        d["name"], int(d["version"]), rules, tuple(d["default_tasks"]), d.get("description", "")
+        d["name"],
+        int(d["version"]),
+        rules,
+        tuple(d["default_tasks"]),
+        d.get("description", ""),
+        tuple(d.get("settings", SETTINGS)),
+        d.get("transfer"),
     )
 
 
@@ -330,10 +393,18 @@ class WorkItem:
     seed: int
     env_kwargs: dict[str, Any]
     perturbations: tuple[dict[str, Any], ...] = ()
+    # Training-context fields this episode varies on purpose (a transfer protocol's ``transfer``):
+    # the runner tells the agent (``EpisodeSpec.extra["transfer"]``) so a learned agent runs its
+    # model outside its training value instead of refusing.
+    transfer: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["perturbations"] = [dict(p) for p in self.perturbations]
+        if not self.transfer:
+            del d["transfer"]  # absent by default, so other protocols' work-list hashes stay
+        else:
+            d["transfer"] = list(self.transfer)
         return d
 
     @classmethod
@@ -342,6 +413,7 @@ class WorkItem:
         d = {k: v for k, v in d.items() if k in names}
         d["perturbations"] = tuple(dict(p) for p in d.get("perturbations", ()))
         d["env_kwargs"] = dict(d["env_kwargs"])
+        d["transfer"] = tuple(d.get("transfer", ()))
         return cls(**d)
 
     @property
@@ -423,13 +495,14 @@ def build_work_list(
             discover_tasks()
         registry = TASKS
     tasks = parse_list(tasks) or proto.default_tasks
-    settings = parse_list(settings) or SETTINGS
+    settings = parse_list(settings) or proto.settings
     for t in tasks:
         if t not in proto.tasks:
             raise unknown_name("task", t, proto.tasks)
     for s in settings:
-        if s not in SETTINGS:
-            raise unknown_name("setting", s, SETTINGS)
+        if s not in proto.settings:
+            raise unknown_name("setting", s, proto.settings)
+    transfer = (proto.transfer,) if proto.transfer else ()
     overrides = dict(overrides or {})
     items: list[WorkItem] = []
     notes: dict[tuple[str, str], str] = {}
@@ -452,7 +525,8 @@ def build_work_list(
             for obj in objects:
                 for trial in range(rule.trials * len(rule.variants)):
                     variant = rule.variants[trial // rule.trials]
-                    seed = derive_seed(proto.name, task, rule.setting, obj, trial)
+                    seed_setting = TRANSFER_SEED_SETTING if transfer else rule.setting
+                    seed = derive_seed(proto.name, task, seed_setting, obj, trial)
                     kwargs = {okw: obj, **variant.kwargs, **overrides}
                     items.append(
                         WorkItem(
@@ -467,9 +541,20 @@ def build_work_list(
                             seed=seed,
                             env_kwargs=kwargs,
                             perturbations=tuple(rule.perturbations_for(trial)),
+                            transfer=transfer,
                         )
                     )
     return WorkList(proto, tuple(tasks), tuple(settings), items, notes, overrides)
+
+
+def _env_kwargs() -> set[str]:
+    """The kwargs every VT env takes besides its task's (``sensor``, ``embodiment``, ...)."""
+    import inspect
+
+    from vtbench.core.env import VTEnv
+
+    params = inspect.signature(VTEnv.__init__).parameters
+    return {n for n, p in params.items() if p.kind != p.VAR_KEYWORD} - {"self", "task"}
 
 
 def _rule_problem(cls, rule: Rule) -> str:
@@ -478,7 +563,7 @@ def _rule_problem(cls, rule: Rule) -> str:
         return "n/a: task defines no evaluation objects"
     if object_kwarg(cls) is None:
         return "n/a: task has no object kwarg"
-    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    fields = {f.name for f in dataclasses.fields(cls.Config)} | _env_kwargs()
     for v in rule.variants:
         missing = sorted(set(v.kwargs) - fields)
         if missing:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import functools
 import json
 import math
@@ -94,7 +95,10 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
     if item.perturbations:
         options = {"perturbations": [dict(p) for p in item.perturbations]}
     obs, info = env.reset(seed=item.seed, options=options)
-    agent.reset(episode_spec(env), item.seed)
+    spec = episode_spec(env)
+    if item.transfer:
+        spec = dataclasses.replace(spec, extra={**spec.extra, "transfer": tuple(item.transfer)})
+    agent.reset(spec, item.seed)
     missing = sorted(set(getattr(agent, "features", ())) - set(obs))
     if missing:
         raise EvaluationError(

@@ -97,6 +97,9 @@ class DiffusionPolicyAgent(ChunkedAgent):
     train_config: ClassVar[TrainConfig] = TrainConfig()
     checkpoint_dir: ClassVar[Path | None] = None  # the agent folder's committed checkpoints
     inference_steps: ClassVar[int | None] = None  # DDIM steps at run time (None: the checkpoint's)
+    # Whether its tactile encoder reads any sensor's lattice (an implicit decoder's does); PCA and
+    # lattice convolutions do not, so a transfer-sensor evaluation of them is refused.
+    reads_other_lattices: ClassVar[bool] = False
 
     def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
         obs = self.policy_config.observation
@@ -163,12 +166,39 @@ class DiffusionPolicyAgent(ChunkedAgent):
                 f"with: vtbench train --agent {self.name} --task {family}"
             )
         self.active = self.models[family]
+        transfer = set(spec.extra.get("transfer", ()))
+        if "sensor" in transfer:
+            self._check_lattice(kw.get("sensor"))
         check_compatible(
             self.active.checkpoint,
             family=family,
-            sensor=kw.get("sensor"),
-            embodiment=kw.get("embodiment"),
+            sensor=None if "sensor" in transfer else kw.get("sensor"),
+            embodiment=None if "embodiment" in transfer else kw.get("embodiment"),
             image_size=kw.get("image_size"),
+        )
+
+    def _check_lattice(self, sensor: str) -> None:
+        """A transfer protocol may change the sensor; a model that reads tactile fields may not
+        silently be fed another sensor's marker lattice (PCA bases and conv filters are fitted to
+        one lattice's markers), unless its agent declares ``reads_other_lattices``."""
+        m = self.active
+        trained = m.context.sensor
+        if not m.config.observation.tactile_keys or self.reads_other_lattices:
+            return
+        if m.context.allows("sensor", sensor):
+            return
+        from vtbench.sensors.specs import get_sensor
+
+        def lattice(name):
+            spec = get_sensor(name)
+            return f"{name}'s {spec.rows}x{spec.cols} marker lattice"
+
+        raise CheckpointMismatchError(
+            f"checkpoint {m.checkpoint.path} reads tactile fields on "
+            f"{lattice(trained) if isinstance(trained, str) else trained}; this transfer "
+            f"evaluation would feed it {lattice(sensor)}. Agent {self.name!r} cannot read another "
+            f"lattice (an agent whose tactile encoder can sets reads_other_lattices = True); its "
+            f"vision-only counterpart, or a model trained on {sensor}, can run here"
         )
 
     def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
