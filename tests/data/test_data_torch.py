@@ -141,6 +141,25 @@ def test_normalisation_stats_saved_and_reused(dataset_copy, monkeypatch):
         assert T.WindowDataset(dataset_copy, split=None).stats_source == "computed"
 
 
+def test_statistics_cover_every_tactile_stream_whichever_keys_asked_first(dataset_copy):
+    """A dataset built for one pad first must not leave the saved statistics without the other:
+    a later two-pad dataset (DP+tactile) would find no statistics of it."""
+    stats_file = dataset_copy / T.STATS_NAME
+    stats_file.unlink(missing_ok=True)
+    left = T.WindowDataset(dataset_copy, split=None, tactile_keys=("tactile_left",))
+    assert left.stats_source == "computed"
+    assert {"tactile_left", "tactile_right"} <= set(left.stats)
+    both = T.WindowDataset(dataset_copy, split=None)
+    assert both.stats_source == "loaded" and both.stats == left.stats
+    # A file written by an older vtbench for fewer keys is recomputed, with a warning.
+    saved = json.loads(stats_file.read_text())
+    del saved["stats"]["tactile_right"]
+    stats_file.write_text(json.dumps(saved))
+    with pytest.warns(UserWarning, match=r"no statistics of \['tactile_right'\]"):
+        again = T.WindowDataset(dataset_copy, split=None)
+    assert again.stats_source == "computed" and again.stats == left.stats
+
+
 def test_split_is_deterministic(probe_dataset):
     files = [p.relative_to(probe_dataset).as_posix() for p in store.episode_files(probe_dataset)]
     assert [T.split_of(f, 0.1) for f in files] == [T.split_of(f, 0.1) for f in files]

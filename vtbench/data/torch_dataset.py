@@ -80,9 +80,12 @@ def fingerprint(root: str | Path, files: list[Path]) -> str:
 
 
 def compute_stats(
-    files: list[Path], tactile_keys=("tactile_left", "tactile_right"), proprio_key: str = "proprio"
+    files: list[Path], tactile_keys=None, proprio_key: str = "proprio"
 ) -> dict[str, Any]:
-    """min/max of actions and proprio, per-channel mean/std of each tactile key (float64 sums)."""
+    """min/max of actions and proprio, per-channel mean/std of each tactile key (float64 sums).
+
+    ``tactile_keys=None``: every ``tactile*`` stream the episodes hold, so that the statistics
+    saved beside a dataset serve any later choice of keys."""
     if not files:
         raise ValueError("no episodes to compute normalisation statistics from")
     lo: dict[str, np.ndarray] = {}
@@ -96,7 +99,10 @@ def compute_stats(
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
                 hi[key] = np.maximum(hi[key], x.max(0)) if key in hi else x.max(0)
-            for key in tactile_keys:
+            keys = tactile_keys
+            if keys is None:
+                keys = [k for k in ef.file["streams"] if k.startswith("tactile")]
+            for key in keys:
                 if not ef.has(key):
                     continue
                 x = ef.file["streams"][key]["data"][()].astype(np.float64).reshape(-1, 3)
@@ -132,10 +138,16 @@ def load_or_compute_stats(
     fp = fingerprint(root, train)
     if path.exists():
         data = json.loads(path.read_text())
-        if data.get("fingerprint") == fp and data.get("version") == STATS_VERSION:
+        missing = sorted(set(tactile_keys) - set(data.get("stats", {})))
+        if data.get("fingerprint") != fp or data.get("version") != STATS_VERSION:
+            warnings.warn(
+                f"{path} was computed from other episode files; recomputing it", stacklevel=3
+            )
+        elif missing:  # written for fewer keys (before statistics covered every tactile stream)
+            warnings.warn(f"{path} has no statistics of {missing}; recomputing it", stacklevel=3)
+        else:
             return data["stats"], "loaded"
-        warnings.warn(f"{path} was computed from other episode files; recomputing it", stacklevel=3)
-    stats = compute_stats(train, tactile_keys)
+    stats = compute_stats(train)
     episode_file.write_json_atomic(
         path,
         {
