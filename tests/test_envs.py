@@ -278,7 +278,7 @@ def _pure(base, name: str, calls: list[str]):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_evaluate_and_reward_are_pure_reads(env_id):
-    """Under its expert, at reset and at every step, each task's evaluate() and reward() called
+    """Under its expert, at reset and at every step, each task's evaluate(), reward() and stages() called
     twice give the same answer and change neither the task nor the simulation: the per-step
     bookkeeping lives in after_step and after_sensing."""
     from vtbench.agents.builtin import ExpertAgent
@@ -288,7 +288,7 @@ def test_evaluate_and_reward_are_pure_reads(env_id):
     env = gym.make(env_id, **expert.env_kwargs)
     expert.attach_env(env)
     calls: list[str] = []
-    for name in ("evaluate", "reward"):
+    for name in ("evaluate", "reward", "stages"):
         _pure(env.unwrapped, name, calls)
     obs, _ = env.reset(seed=3)
     expert.reset(episode_spec(env), 3)
@@ -296,5 +296,5 @@ def test_evaluate_and_reward_are_pure_reads(env_id):
         obs, _, terminated, truncated, _ = env.step(expert.act(obs))
         if terminated or truncated:
             break
-    assert calls.count("evaluate") > 1 and calls.count("reward") > 1
+    assert all(calls.count(name) > 1 for name in ("evaluate", "reward", "stages"))
     env.close()

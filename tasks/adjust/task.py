@@ -12,6 +12,7 @@ import numpy as np
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import Stages
 from vtbench.core.task import (
     GRIPPER_DOWN,
     TRAIN_HEIGHT_RANGE,
@@ -330,12 +331,11 @@ class AdjustTask(Task):
             },
         )
 
-    def reward(self, model, data, scene, evaluation):
-        return {
-            "progress": evaluation.progress,
-            "held": 0.1 * evaluation.extra.get("held", 0.0),
-            "success": 5.0 * float(evaluation.success),
-        }
+    def stages(self, model, data, scene, evaluation):
+        """In-hand from the start, so nothing to reach; the pads on the object; not dropped."""
+        on = self._pads_on_object(scene)
+        grasp = self.watch.hold(scene.sensor.pads, self.body)
+        return Stages(reach_m=0.0, touch=sum(on) / len(on), grasp=grasp)
 
     def privileged(self, model, data):
         angle, rate = self.rotation(data)

@@ -11,6 +11,7 @@ import numpy as np
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import SUCCESS_BONUS, Stages
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.gripper import GripperConfig
@@ -460,14 +461,21 @@ class AssemblyTask(Task):
             },
         )
 
+    def stages(self, model, data, scene, evaluation):
+        """Plug tip to the socket's mouth (lateral offset and height above the port face); the
+        plug on the port; the plug still between the pads."""
+        depth, lateral, _, _ = self.plug_state(data)
+        return Stages(
+            reach_m=float(np.hypot(np.linalg.norm(lateral), max(0.0, -depth))),
+            touch=float(self.interaction_contact(model, data, scene)),
+            grasp=self.watch.hold(scene.sensor.pads, self.body),
+        )
+
     def reward(self, model, data, scene, evaluation):
-        lateral = evaluation.extra["lateral_offset"]
         force = evaluation.extra["port_force"]
         return {
-            "progress": evaluation.progress,
-            "alignment": 0.2 * float(np.exp(-lateral / (2 * MM))),
             "force_penalty": -0.02 * max(0.0, force - 0.5 * self.config.jam_force_n),
-            "success": 5.0 * float(evaluation.success),
+            "success": SUCCESS_BONUS * float(evaluation.success),
         }
 
     def privileged(self, model, data):

@@ -258,7 +258,6 @@ class CutMaterial:
         self.since_progress_s = 0.0
         self.hard_s = 0.0
         self.crush_over_s = 0.0
-        self.failed_last = 0
         self.crushed = False
         self.stuck = False
 
@@ -319,7 +318,6 @@ class CutMaterial:
             if edge_height <= p.pinch_m:
                 failed = self.n_layers - self.index
             self.index += failed
-        self.failed_last = failed
         # Damage clocks.
         if failed:
             self.since_progress_s = 0.0

@@ -13,6 +13,7 @@ from vtbench.tasks.cut.material import KNIVES, VEGETABLES, CutMaterial, Material
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import SUCCESS_BONUS, Stages
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.held_tool import Collision
@@ -480,14 +481,25 @@ class CutTask(Task):
             },
         )
 
+    def stages(self, model, data, scene, evaluation):
+        """Knife edge to the cut front at the mark; the knife on the vegetable; the knife still
+        between the pads."""
+        board_mat = data.xmat[self.board].reshape(3, 3)
+        depth_left = 2 * self.veg.radius - self.material.depth
+        front = data.xpos[self.board] + board_mat @ np.array([0.0, 0.0, depth_left])
+        edge = data.site_xpos[self.edge_site]
+        return Stages(
+            reach_m=float(np.linalg.norm(edge - front)),
+            touch=float(self._object_force > 0.0),
+            grasp=self.watch.hold(scene.sensor.pads, self.knife_body),
+        )
+
     def reward(self, model, data, scene, evaluation):
         over = max(0.0, self._object_force - 0.7 * self.veg.crush_n) / self.veg.crush_n
         return {
-            "progress": evaluation.progress,
-            "cutting": 0.05 * self.material.failed_last,
             "overload": -over,
             "slip": -10.0 * evaluation.extra["knife_slip"],
-            "success": 5.0 * float(evaluation.success),
+            "success": SUCCESS_BONUS * float(evaluation.success),
         }
 
     def privileged(self, model, data):

@@ -18,6 +18,7 @@ from vtbench.tasks.peel.vegetables import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import SUCCESS_BONUS, Stages
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
@@ -159,9 +160,10 @@ class PeelTask(Task):
     ``strip_width`` (1), ``blade`` centre (3) and ``blade_axis`` (3) in the world frame,
     ``peeled`` fraction (1), ``frontier``: start of the first unpeeled part of the strip as a
     fraction of its length (1). ``info`` adds ``blade_force``, ``blade_contact``,
-    ``max_blade_force``, ``gouge_travel`` and ``height_offset``. Reward terms: ``progress``,
-    ``in_band`` (0.1 while the blade touches inside the band), ``over_force``
-    (-0.1 * (F / F_hi - 1) above the band), ``success`` (5).
+    ``max_blade_force``, ``gouge_travel`` and ``height_offset``. Reward: the staged terms
+    (``vtbench/core/reward.py``; ``reach`` blade to the ridge line, ``touch`` blade on the
+    vegetable in the band, half outside it, ``grasp`` peeler held, then ``progress``),
+    ``over_force`` (-0.1 * (F / F_hi - 1) above the band), ``success`` (5).
     """
 
     name = "peel"
@@ -380,15 +382,30 @@ class PeelTask(Task):
     def episode_stats(self):
         return {"peak_blade_force_n": self.max_blade_force, "peeled_fraction": self.skin.fraction}
 
-    def reward(self, model, data, scene, evaluation):
+    def stages(self, model, data, scene, evaluation):
+        """Blade to the nearest point of the strip's ridge line; the blade on the vegetable
+        inside the force band (half outside it); the peeler still between the pads."""
         lo, hi = self.veg.band_n
         f = self.blade_force
-        in_band = float(self.blade_contact and lo <= f <= hi)
+        rot = data.xmat[self.veg_body].reshape(3, 3)
+        ridge = self._ridge_local @ rot.T + data.xpos[self.veg_body]
+        head = data.xmat[self.head_body].reshape(3, 3)
+        blade = data.xpos[self.head_body] + head @ self._blade_local
+        return Stages(
+            reach_m=float(np.sqrt(((ridge - blade) ** 2).sum(axis=1).min())),
+            touch=1.0
+            if self.blade_contact and lo <= f <= hi
+            else 0.5
+            if self.blade_contact
+            else 0.0,
+            grasp=self.watch.hold(scene.sensor.pads, self.tool_body),
+        )
+
+    def reward(self, model, data, scene, evaluation):
+        hi = self.veg.band_n[1]
         return {
-            "progress": evaluation.progress,
-            "in_band": 0.1 * in_band,
-            "over_force": -0.1 * max(0.0, f / hi - 1.0),
-            "success": 5.0 * float(evaluation.success),
+            "over_force": -0.1 * max(0.0, self.blade_force / hi - 1.0),
+            "success": SUCCESS_BONUS * float(evaluation.success),
         }
 
     def privileged(self, model, data):

@@ -15,6 +15,7 @@ import numpy as np
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import Stages
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
 from vtbench.sim.held_tool import Collision, yaw_quat
 
@@ -27,6 +28,7 @@ INDENTERS = {
 
 LIFT_HEIGHT_M = 0.03
 HOLD_STEPS = 30
+OFF_TABLE_M = 0.002  # the grasp stage: lifted clear of the table
 PRIVILEGED = PrivilegedLayout.parse("indenter_pos(3) indenter_quat(4) half_height")
 
 
@@ -144,6 +146,16 @@ class ProbeTask(Task):
             fail=fail,
             progress=float(np.clip(height / LIFT_HEIGHT_M, 0.0, 1.0)),
             extra={"height": height},
+        )
+
+    def stages(self, model, data, scene, evaluation):
+        """Fingertips to the indenter; pads on it; both on it with it off the table."""
+        on = [p.in_contact and p.contact_body == self.body for p in scene.sensor.pads]
+        tcp = scene.embodiment.tcp_pose(data)[0]
+        return Stages(
+            reach_m=float(np.linalg.norm(tcp - data.xpos[self.body])),
+            touch=sum(on) / len(on),
+            grasp=float(all(on) and self._bottom(data) > OFF_TABLE_M),
         )
 
     def privileged(self, model, data):

@@ -108,6 +108,14 @@ class InkLayer:
         return removed
 
     # -- read-outs -----------------------------------------------------------------------------
+    def distance_to_ink(self, obj_pos, obj_mat, point) -> float:
+        """Distance (m) from a world point to the nearest cell still inked (0 once none is)."""
+        left = self.marked & (self.ink >= self.ERASED_BELOW)
+        if not left.any():
+            return 0.0
+        local = (np.asarray(point) - np.asarray(obj_pos)) @ np.asarray(obj_mat)
+        return float(np.sqrt(((self.cells[left] - local) ** 2).sum(axis=1).min()))
+
     @property
     def erased_fraction(self) -> float:
         """Fraction of marked cells whose ink is gone (below 5 % of the original)."""

@@ -22,6 +22,7 @@ from vtbench.tasks.wipe.objects import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
+from vtbench.core.reward import SUCCESS_BONUS, Stages
 from vtbench.core.task import TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
@@ -511,7 +512,6 @@ class WipeTask(Task):
         self._slip = np.zeros(3)
         self._max_slip = 0.0
         self._slip_angle = 0.0
-        self._erased_before = 0.0
         self._rel_pos = np.zeros(3)
         self._step_count = 0
         self._ink_dirty = False
@@ -560,7 +560,6 @@ class WipeTask(Task):
                 data.geom_xpos[self.head_geom],
                 data.geom_xmat[self.head_geom].reshape(3, 3),
             )
-        self._erased_before = self.ink.erased_fraction  # the reward's gain is this step's
         self.ink.step(q, HEAD_HALF, force, self._compression)
         self._surface_contact = force > 0.05
         self._surface_steps += int(self._surface_contact)
@@ -634,20 +633,27 @@ class WipeTask(Task):
             },
         )
 
-    def reward(self, model, data, scene, evaluation):
-        """Dense terms: erased fraction (level) and its gain this step, a small bonus for pressing
-        inside the band, penalties growing with overload and with the tool's slip in the grasp,
-        and the success bonus (the env adds its deformation and failure terms)."""
+    def stages(self, model, data, scene, evaluation):
+        """Sponge to the nearest ink left; pressing the surface inside the force band (half
+        outside it); the eraser still between the pads."""
         lo, hi = self.obj.force_band
         f = self._force
-        gain = evaluation.progress - self._erased_before
+        sponge = data.geom_xpos[self.head_geom]
+        obj_mat = data.xmat[self.obj_body].reshape(3, 3)
+        return Stages(
+            reach_m=self.ink.distance_to_ink(data.xpos[self.obj_body], obj_mat, sponge),
+            touch=1.0 if lo <= f <= hi else 0.5 if f > 0.0 else 0.0,
+            grasp=self.watch.hold(scene.sensor.pads, self.tool_body),
+        )
+
+    def reward(self, model, data, scene, evaluation):
+        """Penalties growing with overload and with the tool's slip in the grasp, and the success
+        bonus (the env adds the staged terms and its deformation and failure terms)."""
+        hi = self.obj.force_band[1]
         return {
-            "progress": evaluation.progress,
-            "erase_gain": 20.0 * gain,
-            "in_band_contact": 0.05 * float(lo <= f <= hi),
-            "excess_force": -0.05 * max(0.0, f - hi) / hi,
+            "excess_force": -0.05 * max(0.0, self._force - hi) / hi,
             "tool_slip": -0.2 * _norm3(self._slip) / DROP.slip_m,
-            "success": 5.0 * float(evaluation.success),
+            "success": SUCCESS_BONUS * float(evaluation.success),
         }
 
     def _static_privileged(self) -> np.ndarray:

@@ -24,6 +24,7 @@ from gymnasium import spaces
 
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.registry import get_task
+from vtbench.core.reward import DEFORMATION_COST, FAILURE_PENALTY, StageShaping
 from vtbench.core.task import Evaluation, Scene
 from vtbench.perturb import ActivePerturbation, Perturbation, PerturbContext, from_dict
 from vtbench.sensors.specs import get_sensor
@@ -162,6 +163,7 @@ class VTEnv(gym.Env):
         }
         self._closed = False
         self._episode_ready = False
+        self._shaping = StageShaping()
 
     # ---------------------------------------------------------------------------------------------
     def _build_observation_space(self) -> spaces.Dict:
@@ -230,6 +232,7 @@ class VTEnv(gym.Env):
         self._sense_tactile(force_publish=True)
         self.task.after_sensing(m, d, self.scene)
         evaluation = self.task.evaluate(m, d, self.scene)
+        self._shaping.reset(self.task.stages(m, d, self.scene, evaluation), evaluation.progress)
         self._contact = bool(self.task.interaction_contact(m, d, self.scene))
         self._sense_cameras(force_publish=True)
         obs = self._observation()
@@ -259,10 +262,19 @@ class VTEnv(gym.Env):
         if not fail and self.sensor.deformation > self.tactile_spec.damage_limit:
             fail = "sensor_damage"
         success = evaluation.success and not fail
-        terms = self.task.reward(m, d, self.scene, evaluation)
-        terms["deformation_penalty"] = -0.1 * self.sensor.deformation
+        terms = self._shaping.step(
+            self.task.stages(m, d, self.scene, evaluation), evaluation.progress
+        )
+        own = self.task.reward(m, d, self.scene, evaluation)
+        clash = sorted(set(own) & set(terms))
+        if clash:
+            raise ValueError(
+                f"task {self.task.name!r} reward terms {clash} clash with the staged terms"
+            )
+        terms.update(own)
+        terms["deformation_penalty"] = -DEFORMATION_COST * self.sensor.deformation
         if fail:
-            terms["failure"] = -5.0
+            terms["failure"] = -FAILURE_PENALTY
         reward = float(sum(terms.values()))
         terminated = bool(success or fail)
         limit = self.max_episode_steps
@@ -382,8 +394,11 @@ class VTEnv(gym.Env):
 
     def _unstable(self):
         self._episode_ready = False
-        info = self._info(Evaluation(False, "sim_unstable"), {}, clipped=False, fail="sim_unstable")
-        return self._last_obs, -5.0, False, True, info
+        terms = {"failure": -FAILURE_PENALTY}
+        info = self._info(
+            Evaluation(False, "sim_unstable"), terms, clipped=False, fail="sim_unstable"
+        )
+        return self._last_obs, -FAILURE_PENALTY, False, True, info
 
     # ---------------------------------------------------------------------------------------------
     def _observation(self) -> dict[str, np.ndarray]:

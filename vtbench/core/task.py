@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from vtbench.core.privileged import PrivilegedLayout
+from vtbench.core.reward import SUCCESS_BONUS, Stages
 from vtbench.sensors.specs import TactileSpec
 from vtbench.sim.gripper import GripperNames
 
@@ -156,12 +157,24 @@ class Task:
         """
         return scene.sensor.in_contact
 
-    def reward(self, model, data, scene: Scene, evaluation: Evaluation) -> dict[str, float]:
-        """Dense reward terms; the env sums them. Default: progress plus a success bonus.
+    def stages(self, model, data, scene: Scene, evaluation: Evaluation) -> Stages:
+        """Where the episode stands in the shared reward stages (:mod:`vtbench.core.reward`):
+        the working point's distance to its target, the right kind of touch, the hold.
 
-        Like ``evaluate`` a pure read: a term that needs the previous step's value keeps it in
+        The env turns them, with ``evaluation.progress``, into the potential-based ``reach``,
+        ``touch``, ``grasp`` and ``progress`` terms. A pure read, like ``evaluate``."""
+        raise NotImplementedError(f"task {self.name!r} defines no reward stages (Task.stages)")
+
+    def reward(self, model, data, scene: Scene, evaluation: Evaluation) -> dict[str, float]:
+        """The task's own reward terms; the env adds the staged terms and sums them all.
+        Default: the success bonus.
+
+        Positive terms here are bonuses for what ends an episode well (success); everything
+        that should guide a learner along the way belongs in :meth:`stages`, whose potential
+        differences cannot be farmed. Per-step penalties (overload, slip) are costs. Like
+        ``evaluate`` a pure read: a term that needs the previous step's value keeps it in
         ``after_step`` or ``after_sensing``."""
-        return {"progress": evaluation.progress, "success": 5.0 * float(evaluation.success)}
+        return {"success": SUCCESS_BONUS * float(evaluation.success)}
 
     def episode_stats(self) -> dict[str, float]:
         """The family's statistics of the episode so far (peak task forces, slip, material

@@ -172,6 +172,13 @@ class GripWatch:
         self.lost_steps = 0
         self.verdict = ""
 
+    def hold(self, pads, tool_body: int) -> float:
+        """The grasp stage of the reward (:mod:`vtbench.core.reward`): the share of the pads on
+        the tool now, 0 once it is dropped."""
+        if self.verdict == DROPPED:
+            return 0.0
+        return sum(p.in_contact and p.contact_body == tool_body for p in pads) / len(pads)
+
     def update(
         self, pads, tool_body: int, slip_m: float = 0.0, slip_rad: float = 0.0, away_m: float = 0.0
     ) -> str:
