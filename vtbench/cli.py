@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "vtbench.bench",
     "vtbench.sim.wrist",
     "vtbench.learning.cli",
+    "vtbench.rl",
 )
 
 

@@ -2,7 +2,8 @@
 
 Where names come from, in order of precedence (a later source never shadows an earlier one):
 
-1. Built-ins: ``expert`` (the env task's scripted expert) and ``random``.
+1. Built-ins: ``expert`` (the env task's scripted expert), ``random`` and ``sb3`` (any
+   Stable-Baselines3 policy zip).
 2. :func:`register_agent` calls (notebooks, tests).
 3. In-tree agent folders: any module or package ``vtbench.baselines.<name>`` or
    ``vtbench.omnivta.<name>`` (and the packages ``vtbench.baselines`` / ``vtbench.omnivta``
@@ -72,6 +73,12 @@ def _builtin_random():
     return RandomAgent
 
 
+def _builtin_sb3():
+    from vtbench.agents.sb3 import SB3Agent
+
+    return SB3Agent
+
+
 _BUILTINS: dict[str, AgentEntry] = {
     "expert": AgentEntry(
         "expert",
@@ -84,6 +91,12 @@ _BUILTINS: dict[str, AgentEntry] = {
         "builtin",
         _builtin_random,
         "uniform random actions, gripper open (option gripper='random')",
+    ),
+    "sb3": AgentEntry(
+        "sb3",
+        "builtin",
+        _builtin_sb3,
+        "a Stable-Baselines3 policy zip (--checkpoint PATH.zip; vtbench rl train writes one)",
     ),
 }
 _REGISTERED: dict[str, AgentEntry] = {}
