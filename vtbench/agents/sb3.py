@@ -18,7 +18,6 @@ import numpy as np
 
 from vtbench.agents.protocol import EpisodeSpec
 
-
 # The env kwargs that decide what a policy observes, taken from the sidecar; the others (episode
 # length, sensor, embodiment) stay the protocol's to set.
 OBSERVATION_KWARGS = ("obs_mode", "privileged", "image_size")
