@@ -62,6 +62,44 @@ def test_render_marks_agents_not_significantly_worse_than_the_best(board, tmp_pa
     assert "| not run |" in rows["| winner"] and "**not run**" not in rows["| winner"]
 
 
+def test_runs_of_other_families_merge_into_the_row_a_joint_run_gives(board, tmp_path):
+    """Probe and grasp evaluated apart and merged equal them evaluated together."""
+    overrides = {"max_episode_steps": 80}
+    d, path, _ = copy_board(board, tmp_path)
+    wl = build_work_list("ci", tasks="grasp", overrides=overrides)
+    assert evaluate(wl, "expert", out_dir=tmp_path / "grasp").complete
+    merged = leaderboard.load_results(leaderboard.add_results(tmp_path / "grasp", d, merge=True))
+    joint = build_work_list("ci", tasks="grasp,probe", overrides=overrides)
+    assert evaluate(joint, "expert", out_dir=tmp_path / "both").complete
+    together = leaderboard.load_results(tmp_path / "both")
+    assert merged["complete"] and merged["work_list"] == together["work_list"]
+    assert not leaderboard.table_diff(merged["table"], together["table"])
+    by_key = {r["key"]: r for r in together["records"]}
+    assert [r["key"] for r in merged["records"]] == [r["key"] for r in together["records"]]
+    assert not any(leaderboard.episode_diff(r, by_key[r["key"]]) for r in merged["records"])
+    assert [p["tasks"] for p in merged["merged_from"]] == [["probe"], ["grasp"]]
+    # Without --merge the file is replaced by the new run.
+    alone = leaderboard.load_results(leaderboard.add_results(tmp_path / "grasp", d))
+    assert alone["work_list"]["tasks"] == ["grasp"] and "merged_from" not in alone
+
+
+def test_a_merge_refuses_another_checkpoint_or_another_episode(board):
+    doc = leaderboard.load_results(board / "results" / "expert-ci.json")
+    a = json.loads(json.dumps(doc))
+    b = json.loads(json.dumps(doc))
+    a["agent"]["training"] = {"probe": {"sha256": "a" * 64}}
+    b["agent"]["training"] = {"probe": {"sha256": "b" * 64}}
+    with pytest.raises(ValueError, match="family 'probe' was run with checkpoint aaaa"):
+        leaderboard.merge_results(a, b)
+    b["agent"]["training"] = a["agent"]["training"]
+    b["records"][0]["steps"] += 1
+    with pytest.raises(ValueError, match="differs between the two runs"):
+        leaderboard.merge_results(a, b)
+    b["agent"]["name"] = "other"
+    with pytest.raises(ValueError, match="different agents"):
+        leaderboard.merge_results(a, b)
+
+
 def test_check_passes_on_unchanged_results(board, capsys):
     assert main(["leaderboard", "check", "--dir", str(board)]) == 0
     out = capsys.readouterr().out

@@ -120,6 +120,11 @@ def add_commands(sub) -> None:
     )
     a.add_argument("run", help="run directory (or its results.json)")
     a.add_argument("--no-render", action="store_true", help="do not re-render the README")
+    a.add_argument(
+        "--merge",
+        action="store_true",
+        help="add the run's episodes (other families, same checkpoints) to the committed file",
+    )
     a.set_defaults(func=cmd_leaderboard_add)
     cmp = lb_sub.add_parser(
         "compare",
@@ -479,7 +484,7 @@ def cmd_leaderboard_add(args) -> int:
     if bad:
         return _error(bad)
     try:
-        dest = add_results(args.run, args.dir)
+        dest = add_results(args.run, args.dir, merge=args.merge)
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
     print(f"added {dest}")

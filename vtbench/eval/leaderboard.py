@@ -171,8 +171,14 @@ def results_name(doc: dict[str, Any]) -> str:
     return f"{doc['agent']['name']}-{doc['protocol']['name']}.json"
 
 
-def add_results(source: str | Path, directory: str | Path | None = None) -> Path:
-    """Copies a run's results.json into ``<dir>/results/<agent>-<protocol>.json``."""
+def add_results(
+    source: str | Path, directory: str | Path | None = None, merge: bool = False
+) -> Path:
+    """Copies a run's results.json into ``<dir>/results/<agent>-<protocol>.json``.
+
+    ``merge``: add the run's episodes to the committed file of the same agent and protocol
+    instead of replacing it (:func:`merge_results`), so that a learned agent's paper row can be
+    assembled family by family as its checkpoints are trained."""
     src = Path(source)
     if src.is_dir():
         src = src / "results.json"
@@ -184,8 +190,95 @@ def add_results(source: str | Path, directory: str | Path | None = None) -> Path
         )
     dest = Path(directory or default_dir()) / RESULTS_SUBDIR / results_name(doc)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dest)
+    if merge and dest.exists():
+        from vtbench.eval.records import dumps
+
+        merged = merge_results(load_results(dest), doc)
+        dest.write_text(json.dumps(json.loads(dumps(merged)), indent=1, sort_keys=True))
+    else:
+        shutil.copyfile(src, dest)
     return dest
+
+
+def _part(doc: dict[str, Any]) -> dict[str, Any]:
+    p = doc["provenance"]
+    return {
+        "tasks": list(doc["work_list"]["tasks"]),
+        "episodes": doc["episodes"],
+        "git_commit": p.get("git_commit"),
+        "checkpoint_sha256": doc["agent"].get("checkpoint_sha256"),
+    }
+
+
+def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
+    """One results document from two runs of the same agent and protocol on other tasks.
+
+    An episode is a function of its work item and the model of its family, so runs of the
+    same checkpoints on different families join into one row: the agent (name, options,
+    checkpoint), the protocol hash and the work-list overrides must agree, and every family both
+    runs hold must come from the same checkpoint file (its sha256 in ``agent.training``). An
+    episode in both must be the same episode. The merged file lists its parts (tasks, episodes,
+    commit, checkpoint-folder hash) under ``merged_from``; its table is recomputed from the
+    records over the union of the tasks.
+    """
+    from vtbench.eval.runner import results_document
+
+    a, b = base["agent"], add["agent"]
+    for field_name in ("name", "options", "checkpoint"):
+        if a.get(field_name) != b.get(field_name):
+            raise ValueError(
+                f"cannot merge runs of different agents: {field_name} {a.get(field_name)!r} vs "
+                f"{b.get(field_name)!r}"
+            )
+    if base["protocol"]["hash"] != add["protocol"]["hash"]:
+        raise ValueError("cannot merge runs of different protocol versions; re-run one of them")
+    if base["work_list"]["overrides"] != add["work_list"]["overrides"]:
+        raise ValueError(
+            f"cannot merge runs with different overrides ({base['work_list']['overrides']} vs "
+            f"{add['work_list']['overrides']})"
+        )
+    training = dict(a.get("training") or {})
+    for fam, t in (b.get("training") or {}).items():
+        if fam in training and training[fam].get("sha256") != t.get("sha256"):
+            raise ValueError(
+                f"family {fam!r} was run with checkpoint {str(training[fam].get('sha256'))[:12]} "
+                f"in one file and {str(t.get('sha256'))[:12]} in the other: its episodes are "
+                f"of another model; re-run that family alone and add it without --merge"
+            )
+        training[fam] = t
+    records = {r["key"]: r for r in base["records"]}
+    for r in add["records"]:
+        old = records.get(r["key"])
+        if old is not None and episode_diff(old, r):
+            raise ValueError(f"episode {r['key']} differs between the two runs")
+        records.setdefault(r["key"], r)
+    proto = get_protocol(base["protocol"]["name"])
+    if proto.hash != base["protocol"]["hash"]:
+        raise ValueError(f"protocol {proto.name!r} changed since these runs; re-run them")
+    tasks = [
+        t for t in proto.tasks if t in {*base["work_list"]["tasks"], *add["work_list"]["tasks"]}
+    ]
+    settings = [
+        s
+        for s in proto.settings
+        if s in {*base["work_list"]["settings"], *add["work_list"]["settings"]}
+    ]
+    worklist = build_work_list(proto, tasks, settings, base["work_list"]["overrides"])
+    unknown = sorted(set(records) - {i.key for i in worklist.items})
+    if unknown:
+        raise ValueError(f"episodes not in the merged work list: {unknown[:3]}")
+    header = {
+        "agent": {**b, "training": training},
+        "protocol": add["protocol"],
+        "work_list": worklist.describe(),
+        "provenance": add["provenance"],
+    }
+    ordered = [records[i.key] for i in worklist.items if i.key in records]
+    doc = results_document(header, ordered, worklist)
+    doc["merged_from"] = base.get("merged_from", [_part(base)]) + add.get(
+        "merged_from", [_part(add)]
+    )
+    return doc
 
 
 # -- render ----------------------------------------------------------------------------------------
