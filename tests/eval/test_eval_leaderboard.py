@@ -65,7 +65,7 @@ def test_render_marks_agents_not_significantly_worse_than_the_best(board, tmp_pa
 def test_runs_of_other_families_merge_into_the_row_a_joint_run_gives(board, tmp_path):
     """Probe and grasp evaluated apart and merged equal them evaluated together."""
     overrides = {"max_episode_steps": 80}
-    d, path, _ = copy_board(board, tmp_path)
+    d, _, _ = copy_board(board, tmp_path)
     wl = build_work_list("ci", tasks="grasp", overrides=overrides)
     assert evaluate(wl, "expert", out_dir=tmp_path / "grasp").complete
     merged = leaderboard.load_results(leaderboard.add_results(tmp_path / "grasp", d, merge=True))
