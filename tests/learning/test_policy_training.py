@@ -285,7 +285,7 @@ def test_train_without_a_dataset_says_how_to_build_it(tmp_path, capsys):
 
 
 def test_config_overrides_are_applied_and_unknown_fields_named():
-    from vtbench.learning.agent import with_overrides
+    from vtbench.learning.config import with_overrides
 
     over = {"train.optim.lr": 3e-4, "policy.image.blocks": [1, 1, 1], "other.x": 1}
     train = with_overrides(TinyAgent.train_config, "train", over)

@@ -39,7 +39,7 @@ from vtbench.agents.checkpoint import (
     load_model_checkpoint,
 )
 from vtbench.agents.runtime import ChunkedAgent
-from vtbench.learning.config import config_from_dict
+from vtbench.learning.config import config_from_dict, with_overrides
 from vtbench.learning.policy import (
     PCA_FIT_FRAMES,
     DiffusionPolicy,
@@ -367,30 +367,6 @@ class DiffusionPolicyAgent(ChunkedAgent):
         shutil.copyfile(model, dest)
         shutil.copyfile(sidecar_path(model), sidecar_path(dest))
         return dest
-
-
-def with_overrides(config, prefix: str, overrides: dict[str, Any] | None):
-    """``config`` with the ``<prefix>.a.b`` entries of ``overrides`` set (unknown fields named)."""
-    from vtbench.learning.config import config_to_dict
-
-    mine = {
-        k[len(prefix) + 1 :]: v for k, v in (overrides or {}).items() if k.startswith(prefix + ".")
-    }
-    if not mine:
-        return config
-    data = config_to_dict(config)
-    for path, value in mine.items():
-        node, *rest = path.split(".")
-        target = data
-        for part in [node, *rest][:-1]:
-            if not isinstance(target.get(part), dict):
-                raise ValueError(f"{prefix}.{path}: {part!r} is not a config section")
-            target = target[part]
-        leaf = [node, *rest][-1]
-        if leaf not in target:
-            raise ValueError(f"{prefix}.{path}: no field {leaf!r} (fields: {', '.join(target)})")
-        target[leaf] = value
-    return config_from_dict(type(config), data)
 
 
 def tactile_fit_frames(dataset, seed: int) -> dict[str, np.ndarray]:

@@ -138,3 +138,25 @@ def config_from_dict(cls: type[T], data: dict[str, Any]) -> T:
         if key not in names:
             raise unknown_name(f"{cls.__name__} field", key, names)
     return cls(**{k: _coerce(hints[k], v) for k, v in data.items()})
+
+
+def with_overrides(config: T, prefix: str, overrides: dict[str, Any] | None) -> T:
+    """``config`` with the ``<prefix>.a.b`` entries of ``overrides`` set: ablations from the
+    command line (``vtbench train --set train.optim.lr=1e-4``); an unknown field is named."""
+    mine = {
+        k[len(prefix) + 1 :]: v for k, v in (overrides or {}).items() if k.startswith(prefix + ".")
+    }
+    if not mine:
+        return config
+    data = config_to_dict(config)
+    for path, value in mine.items():
+        *sections, leaf = path.split(".")
+        target = data
+        for part in sections:
+            if not isinstance(target.get(part), dict):
+                raise ValueError(f"{prefix}.{path}: {part!r} is not a config section")
+            target = target[part]
+        if leaf not in target:
+            raise ValueError(f"{prefix}.{path}: no field {leaf!r} (fields: {', '.join(target)})")
+        target[leaf] = value
+    return config_from_dict(type(config), data)
