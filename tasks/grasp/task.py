@@ -10,7 +10,7 @@ import numpy as np
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
-from vtbench.core.reward import SUCCESS_BONUS, Stages
+from vtbench.core.reward import LIFTED_M, SUCCESS_BONUS, Stages
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
 from vtbench.sim.held_tool import Collision, yaw_quat
 
@@ -108,7 +108,6 @@ TRAIN_FRUITS = ("blueberry", "strawberry", "grape", "cherry", "cherry_tomato")
 EVAL_FRUITS = ("blueberry", "strawberry", "grape", "cherry_tomato")
 
 LIFT_HEIGHT_M = 0.05  # success: fruit centre raised this far above where it rested
-OFF_TABLE_M = 0.002  # the grasp stage: lifted clear of where it rested
 HOLD_S = 1.0  # ... and held there for this long
 CRUSH_FILTER_STEPS = 3  # grip force must exceed the crush force this many control steps in a row
 SLIP_LIMIT_M = 0.005  # fruit sliding this far down the pads while gripped = slipped out
@@ -421,7 +420,7 @@ class GraspTask(Task):
         return Stages(
             reach_m=float(np.linalg.norm(tcp - data.xpos[self.body])),
             touch=float(np.mean(forces > 0.0)),
-            grasp=float(np.all(forces > 0.0) and height > OFF_TABLE_M),
+            grasp=float(np.all(forces > 0.0) and height > LIFTED_M),
         )
 
     def reward(self, model, data, scene, evaluation):

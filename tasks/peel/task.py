@@ -18,7 +18,7 @@ from vtbench.tasks.peel.vegetables import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
-from vtbench.core.reward import SUCCESS_BONUS, Stages
+from vtbench.core.reward import SUCCESS_BONUS, Stages, band_touch
 from vtbench.core.task import GRIPPER_DOWN, TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
@@ -385,19 +385,13 @@ class PeelTask(Task):
     def stages(self, model, data, scene, evaluation):
         """Blade to the nearest point of the strip's ridge line; the blade on the vegetable
         inside the force band (half outside it); the peeler still between the pads."""
-        lo, hi = self.veg.band_n
-        f = self.blade_force
         rot = data.xmat[self.veg_body].reshape(3, 3)
         ridge = self._ridge_local @ rot.T + data.xpos[self.veg_body]
         head = data.xmat[self.head_body].reshape(3, 3)
         blade = data.xpos[self.head_body] + head @ self._blade_local
         return Stages(
             reach_m=float(np.sqrt(((ridge - blade) ** 2).sum(axis=1).min())),
-            touch=1.0
-            if self.blade_contact and lo <= f <= hi
-            else 0.5
-            if self.blade_contact
-            else 0.0,
+            touch=band_touch(self.blade_contact, self.blade_force, self.veg.band_n),
             grasp=self.watch.hold(scene.sensor.pads, self.tool_body),
         )
 

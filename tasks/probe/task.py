@@ -15,7 +15,7 @@ import numpy as np
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
-from vtbench.core.reward import Stages
+from vtbench.core.reward import LIFTED_M, Stages
 from vtbench.core.task import GRIPPER_DOWN, Evaluation, Task, TcpStart
 from vtbench.sim.held_tool import Collision, yaw_quat
 
@@ -28,7 +28,6 @@ INDENTERS = {
 
 LIFT_HEIGHT_M = 0.03
 HOLD_STEPS = 30
-OFF_TABLE_M = 0.002  # the grasp stage: lifted clear of the table
 PRIVILEGED = PrivilegedLayout.parse("indenter_pos(3) indenter_quat(4) half_height")
 
 
@@ -155,7 +154,7 @@ class ProbeTask(Task):
         return Stages(
             reach_m=float(np.linalg.norm(tcp - data.xpos[self.body])),
             touch=sum(on) / len(on),
-            grasp=float(all(on) and self._bottom(data) > OFF_TABLE_M),
+            grasp=float(all(on) and self._bottom(data) > LIFTED_M),
         )
 
     def privileged(self, model, data):

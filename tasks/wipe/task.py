@@ -22,7 +22,7 @@ from vtbench.tasks.wipe.objects import (
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.privileged import PrivilegedLayout
 from vtbench.core.registry import register_task
-from vtbench.core.reward import SUCCESS_BONUS, Stages
+from vtbench.core.reward import SUCCESS_BONUS, Stages, band_touch
 from vtbench.core.task import TRAIN_HEIGHT_RANGE, Evaluation, Task, TcpStart
 from vtbench.sim import held_tool
 from vtbench.sim.arena import add_visual_mesh
@@ -636,13 +636,11 @@ class WipeTask(Task):
     def stages(self, model, data, scene, evaluation):
         """Sponge to the nearest ink left; pressing the surface inside the force band (half
         outside it); the eraser still between the pads."""
-        lo, hi = self.obj.force_band
-        f = self._force
         sponge = data.geom_xpos[self.head_geom]
         obj_mat = data.xmat[self.obj_body].reshape(3, 3)
         return Stages(
             reach_m=self.ink.distance_to_ink(data.xpos[self.obj_body], obj_mat, sponge),
-            touch=1.0 if lo <= f <= hi else 0.5 if f > 0.0 else 0.0,
+            touch=band_touch(self._force > 0.0, self._force, self.obj.force_band),
             grasp=self.watch.hold(scene.sensor.pads, self.tool_body),
         )
 

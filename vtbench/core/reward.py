@@ -35,6 +35,7 @@ DEFORMATION_COST = 0.02  # per control step, times the normalised gel deformatio
 REACH_SCALE_M = 0.05  # distance at which the reach potential has fallen to 1 - tanh(1) = 0.24
 WEIGHTS: dict[str, float] = {"reach": 1.0, "touch": 1.0, "grasp": 1.0, "progress": 10.0}
 STAGE_TERMS = tuple(WEIGHTS)
+LIFTED_M = 0.002  # the grasp stage of a picked object: raised this far clear of where it rested
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,15 @@ class Stages:
             "grasp": unit(self.grasp),
             "progress": unit(progress),
         }
+
+
+def band_touch(in_contact: bool, force: float, band: tuple[float, float]) -> float:
+    """The touch stage of a tool pressed on a workpiece: 1 inside the task's force band, half
+    outside it (too light or too hard still beats hovering), 0 off the workpiece."""
+    if not in_contact:
+        return 0.0
+    lo, hi = band
+    return 1.0 if lo <= force <= hi else 0.5
 
 
 class StageShaping:
