@@ -1,9 +1,12 @@
-"""The one trainer of learned agents: seeded, resumable, with a held-out action error.
+"""The one trainer of learned models: seeded, resumable, with a held-out error beside a reference.
 
-:class:`Trainer` optimises any module that has ``loss(batch, generator)`` and
-``sample(batch, generator)`` (a :class:`vtbench.learning.policy.DiffusionPolicy`) on a
-:class:`vtbench.data.torch_dataset.WindowDataset`, and keeps an EMA of its weights, which is
-what it saves for inference. What it writes under ``out``:
+:class:`Trainer` optimises any module that has ``loss(batch, generator)`` (a tensor, or a dict
+whose ``"loss"`` is the one to minimise) on any dataset of samples (a
+:class:`vtbench.data.torch_dataset.WindowDataset` for policies; a dataset with its own
+``collate(samples)`` batches itself), and keeps an EMA of its weights, which is what it saves
+for inference. What it measures on held-out samples is a :class:`HeldOutMetric`; the default,
+:class:`ActionError`, is a policy's open-loop action error and needs the module's
+``sample(batch, generator)``. What it writes under ``out``:
 
 * ``state.pt``: the resumable state (weights, EMA, optimiser, scheduler, loss history), every
   ``checkpoint_every`` steps and when SIGINT / SIGTERM arrives; ``model.pt``: the EMA model as a
@@ -11,12 +14,12 @@ what it saves for inference. What it writes under ``out``:
   written with it. Both atomically, with sha256 sidecars, so a kill loses at most the last
   interval;
 * ``loss.csv`` / ``loss.png``: the training loss per step (and its running mean);
-* ``eval.csv``: every ``eval_every`` steps, the open-loop error of the EMA model on held-out
-  windows, per action dimension: the RMSE of the first action of the sampled chunk against the
-  demonstrated one, in the env's action units, beside that dimension's standard deviation in the
-  training data, which is the RMSE of always predicting the mean. A policy whose x / y error is not
-  clearly below that spread has not learned to use its observations: look there before spending
-  an evaluation.
+* ``eval.csv``: every ``eval_every`` steps, the metric of the EMA model on held-out samples, per
+  dimension, beside the reference it should fall clearly below. For :class:`ActionError`: the
+  RMSE of the first action of the sampled chunk against the demonstrated one, in the env's action
+  units, beside that dimension's standard deviation in the training data, which is the RMSE of
+  always predicting the mean. A policy whose x / y error is not clearly below that spread has not
+  learned to use its observations: look there before spending an evaluation.
 
 Determinism: batch ``s`` is drawn from ``numpy.random.default_rng([seed, s])`` and its noise,
 diffusion steps and crops from a ``torch.Generator`` seeded with ``(seed, s)``, so the run is a
@@ -73,8 +76,12 @@ def step_generator(seed: int, step: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(step))
 
 
-def collate(dataset, indices) -> dict[str, torch.Tensor]:
-    return torch.utils.data.default_collate([dataset[int(i)] for i in indices])
+def collate(dataset, indices):
+    """The batch of samples ``indices``: the dataset's own ``collate`` if it has one (samples of
+    different shapes, e.g. tactile clips of several sensors' lattices), else torch's default."""
+    samples = [dataset[int(i)] for i in indices]
+    own = getattr(dataset, "collate", None)
+    return own(samples) if own is not None else torch.utils.data.default_collate(samples)
 
 
 def batch_indices(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
@@ -95,6 +102,7 @@ class Trainer:
         configs: dict[str, Any],
         extra: dict[str, Any] | None = None,
         progress: bool = True,
+        metric: HeldOutMetric | None = None,
     ):
         if config.optim.total_steps != config.steps:
             config = dataclasses.replace(
@@ -115,7 +123,7 @@ class Trainer:
         self.losses: list[float] = []
         self.evals: list[dict[str, Any]] = []
         self.seconds = 0.0
-        self.spread = action_spread(train_set)
+        self.metric = metric if metric is not None else ActionError(train_set)
         self.eval_indices = eval_indices(config, len(val_set))
 
     # -- state -------------------------------------------------------------------------------
@@ -151,7 +159,7 @@ class Trainer:
             self.out / MODEL_NAME,
             self.ema.model.state_dict(),
             configs=self.configs,
-            normalizer=self.train_set.stats,
+            normalizer=getattr(self.train_set, "stats", None) or {},
             context=self.context,
             extra=extra,
             storage_dtype=self.config.storage_dtype,
@@ -187,6 +195,8 @@ class Trainer:
         batch = collate(self.train_set, idx)
         self.policy.train()
         loss = self.policy.loss(batch, step_generator(cfg.seed, self.step))
+        if isinstance(loss, dict):
+            loss = loss["loss"]
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -260,12 +270,13 @@ class Trainer:
 
     # -- held-out error ----------------------------------------------------------------------
     def evaluate(self) -> dict[str, Any]:
-        """RMSE of the EMA model's first chunk action vs the demonstration, per dimension."""
-        rmse = held_out_rmse(self.ema.model, self.val_set, self.eval_indices, self.config.seed)
+        """The metric of the EMA model on the held-out samples (one row of ``eval.csv``)."""
+        m = self.metric
+        value, reference = m(self.ema.model, self.val_set, self.eval_indices, self.config.seed)
         row = {
             "step": self.step,
-            "rmse": rmse.round(6).tolist(),
-            "spread": self.spread.round(6).tolist(),
+            m.value_key: np.asarray(value).round(6).tolist(),
+            m.reference_key: np.asarray(reference).round(6).tolist(),
             "windows": len(self.eval_indices),
         }
         self.evals.append(row)
@@ -277,16 +288,18 @@ class Trainer:
 
         lines = ["step,loss"] + [f"{i + 1},{v:.6g}" for i, v in enumerate(self.losses)]
         write_bytes_atomic(self.out / "loss.csv", ("\n".join(lines) + "\n").encode())
-        names = ACTION_NAMES
-        rows = ["step,dim,rmse,spread"]
+        m = self.metric
+        rows = [f"step,dim,{m.value_key},{m.reference_key}"]
         for e in self.evals:
-            for d, (r, s) in enumerate(zip(e["rmse"], e["spread"], strict=True)):
-                rows.append(f"{e['step']},{names[d] if d < len(names) else d},{r:.6g},{s:.6g}")
+            pairs = zip(e[m.value_key], e[m.reference_key], strict=True)
+            for d, (r, s) in enumerate(pairs):
+                name = m.names[d] if d < len(m.names) else d
+                rows.append(f"{e['step']},{name},{r:.6g},{s:.6g}")
         write_bytes_atomic(self.out / "eval.csv", ("\n".join(rows) + "\n").encode())
         write_bytes_atomic(
             self.out / "train.json", (json.dumps(self.summary(), indent=2) + "\n").encode()
         )
-        plot_curves(self.losses, self.evals, self.out / "loss.png")
+        plot_curves(self.losses, self.evals, self.out / "loss.png", m)
 
     def _bar(self):
         if not self.progress:
@@ -304,6 +317,36 @@ class Trainer:
 
 
 ACTION_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
+
+
+class HeldOutMetric:
+    """What the trainer measures on held-out samples every ``eval_every`` steps: per dimension
+    (``names``), a value (``value_key``) beside the reference it should fall clearly below
+    (``reference_key``: the error of a trivial predictor). Subclasses implement ``__call__``."""
+
+    value_key = "value"
+    reference_key = "reference"
+    names: tuple[str, ...] = ()
+    title = "held-out value / reference"
+
+    def __call__(self, model, dataset, indices, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+
+class ActionError(HeldOutMetric):
+    """A policy's open-loop error: the RMSE of its first sampled action per dimension (env
+    units) beside that dimension's spread in the training data (see the module docstring)."""
+
+    value_key = "rmse"
+    reference_key = "spread"
+    names = ACTION_NAMES
+    title = "held-out RMSE / data spread"
+
+    def __init__(self, train_set):
+        self.spread = action_spread(train_set)
+
+    def __call__(self, model, dataset, indices, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        return held_out_rmse(model, dataset, indices, seed), self.spread
 
 
 def eval_indices(config: TrainConfig, n: int) -> np.ndarray:
@@ -336,7 +379,7 @@ def action_spread(dataset) -> np.ndarray:
     return actions.astype(np.float64).std(0)
 
 
-def plot_curves(losses: list[float], evals: list[dict], path: Path) -> None:
+def plot_curves(losses: list[float], evals: list[dict], path: Path, metric: HeldOutMetric) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -353,20 +396,22 @@ def plot_curves(losses: list[float], evals: list[dict], path: Path) -> None:
         smooth = np.convolve(losses, np.ones(k) / k, mode="valid")
         ax.plot(x[k - 1 :], smooth, lw=1.5, label=f"mean of {k}")
         ax.set_yscale("log")
+        ax.legend(fontsize=8)
     ax.set_xlabel("step")
-    ax.set_title("training loss (epsilon MSE)")
-    ax.legend(fontsize=8)
+    ax.set_title("training loss")
     ax = axes[1]
     if evals:
+        value, ref = metric.value_key, metric.reference_key
         steps = [e["step"] for e in evals]
-        ratio = np.array([np.array(e["rmse"]) / np.maximum(e["spread"], 1e-9) for e in evals])
+        ratio = np.array([np.array(e[value]) / np.maximum(e[ref], 1e-9) for e in evals])
         for d in range(ratio.shape[1]):
-            if evals[-1]["spread"][d] > 1e-9:
-                ax.plot(steps, ratio[:, d], marker="o", ms=3, label=ACTION_NAMES[d])
+            if evals[-1][ref][d] > 1e-9:
+                name = metric.names[d] if d < len(metric.names) else str(d)
+                ax.plot(steps, ratio[:, d], marker="o", ms=3, label=name)
         ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.legend(fontsize=7, ncol=2)
     ax.set_xlabel("step")
-    ax.set_title("held-out RMSE / data spread")
-    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(metric.title)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
