@@ -73,6 +73,7 @@ class ProbeBench:
             self.model.jnt_qposadr[self.model.joint(j).id] for j in self.names.finger_joints
         ]
         self.time = 0.0
+        self.trace: list[np.ndarray] | None = None  # every field published, while recording
 
     def _add_indenter(self, spec):
         c = self.config
@@ -139,7 +140,10 @@ class ProbeBench:
         physics_step(self.model, self.data, self.physics.substeps)
         self.time += 1.0 / self.physics.control_hz
         self.sensor.step(self.model, self.data, self.time, 1.0 / 60, self.rng, publish=True)
-        return self.sensor.fields[0].copy()
+        field = self.sensor.fields[0].copy()
+        if self.trace is not None:
+            self.trace.append(field)
+        return field
 
     def settle(self, steps: int) -> np.ndarray:
         for _ in range(steps):
@@ -151,12 +155,15 @@ class ProbeBench:
         self.data.ctrl[self.acts["z"]] = -force_n
         return self.settle(steps)
 
-    def slide(self, force_n: float, distance_m: float, steps: int = 60, axis: int = 0):
-        """Presses, then moves the indenter ``distance_m`` along pad x (axis 0) or y (axis 1).
+    def slide(
+        self, force_n: float, distance_m: float, steps: int = 60, axis: int = 0, press_steps=60
+    ):
+        """Presses (``press_steps``), then moves the indenter ``distance_m`` along pad x (axis 0)
+        or y (axis 1).
 
         Returns the list of fields, one per control step of the slide.
         """
-        self.press(force_n)
+        self.press(force_n, press_steps)
         direction = self.pad_axes_world()[:, axis]  # pad axis in world coordinates
         ax, ay = self.acts["x"], self.acts["y"]
         start = self.data.ctrl[[ax, ay]].copy()
@@ -166,18 +173,68 @@ class ProbeBench:
             fields.append(self._step())
         return fields
 
-    def twist(self, force_n: float, angle_rad: float, steps: int = 60):
-        """Presses, then rotates the indenter about the pad normal by ``angle_rad``."""
-        self.press(force_n)
+    def twist(self, force_n: float, angle_rad: float, steps: int = 60, press_steps: int = 60):
+        """Presses (``press_steps``), then rotates the indenter about the pad normal by
+        ``angle_rad``."""
+        self.press(force_n, press_steps)
         fields = []
         for k in range(steps):
             self.data.ctrl[self.acts["yaw"]] = angle_rad * (k + 1) / steps
             fields.append(self._step())
         return fields
 
+    def move_to(self, offset_m, steps: int = 12) -> None:
+        """Moves the indenter (lifted or not) to ``offset_m`` (x, y along the pad) from the pad
+        centre over ``steps`` control steps."""
+        axes = self.pad_axes_world()
+        ax, ay = self.acts["x"], self.acts["y"]
+        start = self.data.ctrl[[ax, ay]].copy()
+        goal = self.pad_pos[:2] + (axes[:, :2] @ np.asarray(offset_m, float))[:2]
+        for k in range(steps):
+            self.data.ctrl[[ax, ay]] = start + (goal - start) * (k + 1) / steps
+            self._step()
+
+    def lift(self, force_n: float = 0.5, steps: int = 12) -> np.ndarray:
+        """Pulls the indenter off the pad with ``force_n`` newtons upwards."""
+        self.data.ctrl[self.acts["z"]] = force_n
+        return self.settle(steps)
+
     def pad_axes_world(self) -> np.ndarray:
         """The pad frame's axes (columns x, y, z) in world coordinates."""
         return self.data.site_xmat[self.pad_site].reshape(3, 3).copy()
+
+
+def random_session(
+    sensor: str, seed: int, indenters: tuple[str, ...] = INDENTERS, frames: int = 80
+) -> np.ndarray:
+    """One scripted probe-bench interaction, drawn from ``seed``: an indenter moved to a random
+    point of the pad, pressed with 0.5-4 N, then slid (up to 4 mm along either pad axis), twisted
+    (up to 0.3 rad) or pressed again with another force, and lifted. Returns the left pad's field
+    at every control step (``frames`` of them, padded with the last, (frames, rows, cols, 3) mm):
+    touch that no demonstration contains, for tactile representation learning."""
+    rng = np.random.default_rng([int(seed), 0x9B0E])
+    bench = ProbeBench(BenchConfig(sensor=sensor, indenter=str(rng.choice(indenters))))
+    bench.reset(seed=int(seed), noise=True)
+    rows_m, cols_m = bench.spec_t.size_m
+    offset = rng.uniform(-0.3, 0.3, 2) * np.array([cols_m, rows_m])
+    force = float(rng.uniform(0.5, 4.0))
+    bench.trace = []
+    bench.move_to(offset, steps=8)
+    motion = rng.integers(3)
+    if motion == 0:
+        distance, axis = float(rng.uniform(-4e-3, 4e-3)), int(rng.integers(2))
+        bench.slide(force, distance, steps=32, axis=axis, press_steps=24)
+    elif motion == 1:
+        bench.twist(force, float(rng.uniform(-0.3, 0.3)), steps=32, press_steps=24)
+    else:
+        bench.press(force, steps=24)
+        bench.press(float(rng.uniform(0.5, 4.0)), steps=32)
+    bench.lift(steps=16)
+    trace, bench.trace = bench.trace, None
+    out = np.stack(trace[:frames])
+    if len(out) < frames:
+        out = np.concatenate([out, np.repeat(out[-1:], frames - len(out), axis=0)])
+    return out
 
 
 def squeeze_box(sensor: str = "xense", width_m: float = 0.03, squeeze_m: float = 0.003, steps=60):
