@@ -35,6 +35,7 @@ from torch import nn
 from vtbench.omnivta.tactile_vae.configuration import TactileVAEConfig
 
 from vtbench.learning.encoders import group_norm
+from vtbench.learning.reconstruction import channel_spread, clip_weighted
 
 
 class CausalConv3d(nn.Module):
@@ -180,8 +181,7 @@ class TactileVAE(nn.Module):
 
     def fit(self, frames: np.ndarray) -> None:
         """Sets the per-channel input scale from training frames (N, rows, cols, 3), mm."""
-        spread = np.asarray(frames, np.float64).reshape(-1, 3).std(axis=0)
-        self.scale.copy_(torch.as_tensor(np.maximum(spread, 1e-6), dtype=torch.float32))
+        self.scale.copy_(channel_spread(frames))
 
     def encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Frames (B, T, rows, cols, 3), mm -> latent mean and log-variance (B, T/4, C, h, w)."""
@@ -203,8 +203,16 @@ class TactileVAE(nn.Module):
         out = self.decode(mean, lattice_points(rows, cols))
         return out.reshape(*frames.shape)
 
-    def loss(self, frames: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        """Reconstruction at uniformly drawn pad points + kl_weight * KL (see the docstring)."""
+    def loss(self, batch, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        """Reconstruction at uniformly drawn pad points + kl_weight * KL (see the docstring).
+
+        ``batch``: frames (B, T, rows, cols, 3) mm, or a dict of such tensors, one per sensor
+        (:meth:`vtbench.data.tactile_clips.TactileClips.collate`), weighted by their clips."""
+        recon, kl = clip_weighted(batch, lambda frames: self._terms(frames, generator))
+        loss = recon + self.cfg.kl_weight * kl
+        return {"loss": loss, "recon": recon.detach(), "kl": kl.detach()}
+
+    def _terms(self, frames: torch.Tensor, generator: torch.Generator):
         cfg = self.cfg
         b, t = frames.shape[:2]
         mean, logvar = self.encode(frames)
@@ -216,6 +224,5 @@ class TactileVAE(nn.Module):
         phase = torch.arange(r).repeat(b * (t // r))
         pred = self.decoder(maps, xy, phase)
         target = field_at(frames.flatten(0, 1) / self.scale, xy)
-        recon = F.mse_loss(pred, target)
         kl = 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).mean()
-        return {"loss": recon + cfg.kl_weight * kl, "recon": recon.detach(), "kl": kl.detach()}
+        return torch.stack([F.mse_loss(pred, target), kl])
