@@ -18,6 +18,14 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--out", default=None, help="run directory (default runs/train/MODEL)")
     t.add_argument("--steps", type=int, default=None, help="optimisation steps")
     t.add_argument("--resume", action="store_true", help="continue OUT/state.pt")
+    t.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override model.<field> or train.<field> (the ablations: --set model.decoder=grid, "
+        "--set model.spatial_latent=false)",
+    )
     t.add_argument("--no-progress", action="store_true")
     tb = sub.add_parser("table", help="the reconstruction table against PCA and PointNet-AE")
     tb.add_argument("--vae", default="runs/train/tactile_vae/model.pt")
@@ -35,13 +43,20 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"wrote {write_table(doc, args.out)}")
         return 0
+    from vtbench.cli import parse_key_values
+    from vtbench.learning.config import with_overrides
+
     try:
+        overrides = parse_key_values(args.set, "--set")
+        defaults = training.CONFIGS[args.model]()
         summary = training.train(
             model=args.model,
             out=args.out,
             data_root=args.data,
             steps=args.steps,
             resume=args.resume,
+            config=with_overrides(defaults, "model", overrides),
+            train_config=with_overrides(training.TRAIN_CONFIG, "train", overrides),
             progress=not args.no_progress,
         )
     except (FileNotFoundError, FileExistsError, ValueError) as exc:

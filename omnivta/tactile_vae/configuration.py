@@ -5,7 +5,8 @@ GPUs; the default here is CPU-sized (0.09M, ``TactileVAE.num_parameters``; one l
 of 16 windows of 8 Xense frames took 0.29 s on one shared core) with
 the same structure: projection-in, ``downsample`` modules (spatial factor ``2 ** downsample``),
 temporal compression 4 (one latent step per four 60 Hz frames, one 15 Hz chunk step),
-projection-out to a ``latent_dim``-channel Gaussian, and an implicit decoder.
+projection-out to a ``latent_dim``-channel Gaussian, and an implicit decoder. ``decoder`` and
+``spatial_latent`` select the paper's ablation variants (``modeling.py``).
 """
 
 from __future__ import annotations
@@ -24,3 +25,8 @@ class TactileVAEConfig:
     decoder_hidden: tuple[int, ...] = (128, 128, 128)
     kl_weight: float = 1e-6  # the paper's lambda_KL
     queries_per_frame: int = 64  # uniformly sampled decoder queries per frame in training
+    # The paper's ablations (its TactileVAE ablation table): "implicit" (the full decoder),
+    # "grid" (no query points: the latent map upsampled to the lattice, convolutions decode it,
+    # trained at the markers only), "grid_pe" (the same with positional-encoding channels).
+    decoder: str = "implicit"
+    spatial_latent: bool = True  # False: one latent token per step (the map max-pooled)

@@ -165,14 +165,53 @@ class ImplicitDecoder(nn.Module):
         return self.mlp(torch.cat(feats, dim=-1))
 
 
+DECODERS = ("implicit", "grid", "grid_pe")
+
+
+class GridDecoder(nn.Module):
+    """The ablation without the implicit decoder: no query points; the latent map is upsampled
+    bilinearly to the marker lattice and two 3x3 convolutions and a 1x1 decode every marker
+    (``pe``: with positional-encoding channels of the markers' pad coordinates)."""
+
+    def __init__(self, cfg: TactileVAEConfig, pe: bool):
+        super().__init__()
+        self.cfg, self.pe = cfg, pe
+        width = cfg.latent_dim + cfg.temporal_compression + (2 + 4 * cfg.pe_frequencies) * pe
+        hidden = 2 * cfg.width
+        self.net = nn.Sequential(
+            nn.Conv2d(width, hidden, 3, padding=1),
+            nn.SiLU(),
+            nn.Conv2d(hidden, hidden, 3, padding=1),
+            nn.SiLU(),
+            nn.Conv2d(hidden, 3, 1),
+        )
+
+    def forward(self, z: torch.Tensor, rows: int, cols: int, phase: torch.Tensor) -> torch.Tensor:
+        """z (N, C, h, w), phase (N,) -> displacements at the markers (N, rows * cols, 3)."""
+        n = len(z)
+        maps = [F.interpolate(z, size=(rows, cols), mode="bilinear", align_corners=True)]
+        onehot = F.one_hot(phase, self.cfg.temporal_compression).to(z.dtype)
+        maps.append(onehot[:, :, None, None].expand(-1, -1, rows, cols))
+        if self.pe:
+            pe = positional_encoding(lattice_points(rows, cols), self.cfg.pe_frequencies)
+            maps.append(pe.T.reshape(1, -1, rows, cols).expand(n, -1, -1, -1))
+        out = self.net(torch.cat(maps, dim=1))  # (N, 3, rows, cols)
+        return out.flatten(2).transpose(1, 2)
+
+
 class TactileVAE(nn.Module):
     """The TactileVAE (see the module docstring)."""
 
     def __init__(self, cfg: TactileVAEConfig = TactileVAEConfig()):
         super().__init__()
+        if cfg.decoder not in DECODERS:
+            raise ValueError(f"TactileVAE decoder {cfg.decoder!r}; valid: {', '.join(DECODERS)}")
         self.cfg = cfg
         self.encoder = TactileEncoder(cfg)
-        self.decoder = ImplicitDecoder(cfg)
+        if cfg.decoder == "implicit":
+            self.decoder = ImplicitDecoder(cfg)
+        else:
+            self.decoder = GridDecoder(cfg, pe=cfg.decoder == "grid_pe")
         self.register_buffer("scale", torch.ones(3))
 
     @property
@@ -184,24 +223,42 @@ class TactileVAE(nn.Module):
         self.scale.copy_(channel_spread(frames))
 
     def encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Frames (B, T, rows, cols, 3), mm -> latent mean and log-variance (B, T/4, C, h, w)."""
-        return self.encoder(frames / self.scale)
+        """Frames (B, T, rows, cols, 3), mm -> latent mean and log-variance (B, T/4, C, h, w);
+        (B, T/4, C, 1, 1) without ``spatial_latent``."""
+        mean, logvar = self.encoder(frames / self.scale)
+        if not self.cfg.spatial_latent:  # the ablation: one token per latent step
+            mean = mean.amax(dim=(-2, -1), keepdim=True)
+            logvar = logvar.mean(dim=(-2, -1), keepdim=True)
+        return mean, logvar
 
     def decode(self, z: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         """Latents (B, K, C, h, w) and pad points xy (Q, 2) -> fields (B, 4K, Q, 3) in mm."""
+        if self.cfg.decoder != "implicit":
+            raise ValueError(f"a {self.cfg.decoder!r} decoder has no query points: decode_lattice")
         b, k = z.shape[:2]
-        r = self.cfg.temporal_compression
-        maps = z.repeat_interleave(r, dim=1).flatten(0, 1)  # one map per frame
-        phase = torch.arange(r).repeat(b * k)
+        maps, phase = self._per_frame(z)
         out = self.decoder(maps, xy.expand(len(maps), -1, -1), phase)
-        return out.reshape(b, k * r, -1, 3) * self.scale
+        return out.reshape(b, k * self.cfg.temporal_compression, -1, 3) * self.scale
+
+    def decode_lattice(self, z: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
+        """Latents (B, K, C, h, w) -> fields at a rows x cols lattice (B, 4K, rows, cols, 3), mm."""
+        if self.cfg.decoder == "implicit":
+            out = self.decode(z, lattice_points(rows, cols))
+        else:
+            maps, phase = self._per_frame(z)
+            out = self.decoder(maps, rows, cols, phase) * self.scale
+        return out.reshape(z.shape[0], -1, rows, cols, 3)
+
+    def _per_frame(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One latent map per frame (B * 4K, C, h, w) and each frame's phase in its step."""
+        r = self.cfg.temporal_compression
+        phase = torch.arange(r).repeat(z.shape[0] * z.shape[1])
+        return z.repeat_interleave(r, dim=1).flatten(0, 1), phase
 
     def reconstruct(self, frames: torch.Tensor) -> torch.Tensor:
         """The fields decoded at the markers from the latent means (B, T, rows, cols, 3), mm."""
-        rows, cols = frames.shape[2:4]
         mean, _ = self.encode(frames)
-        out = self.decode(mean, lattice_points(rows, cols))
-        return out.reshape(*frames.shape)
+        return self.decode_lattice(mean, *frames.shape[2:4])
 
     def loss(self, batch, generator: torch.Generator) -> dict[str, torch.Tensor]:
         """Reconstruction at uniformly drawn pad points + kl_weight * KL (see the docstring).
@@ -214,15 +271,15 @@ class TactileVAE(nn.Module):
 
     def _terms(self, frames: torch.Tensor, generator: torch.Generator):
         cfg = self.cfg
-        b, t = frames.shape[:2]
+        b, t, rows, cols = frames.shape[:4]
         mean, logvar = self.encode(frames)
         noise = torch.randn(mean.shape, generator=generator)
-        z = mean + (0.5 * logvar).exp() * noise
-        r = cfg.temporal_compression
-        maps = z.repeat_interleave(r, dim=1).flatten(0, 1)  # (B*T, C, h, w)
-        xy = torch.rand(b * t, cfg.queries_per_frame, 2, generator=generator) * 2.0 - 1.0
-        phase = torch.arange(r).repeat(b * (t // r))
-        pred = self.decoder(maps, xy, phase)
-        target = field_at(frames.flatten(0, 1) / self.scale, xy)
+        maps, phase = self._per_frame(mean + (0.5 * logvar).exp() * noise)  # (B*T, C, h, w)
+        scaled = frames.flatten(0, 1) / self.scale
+        if cfg.decoder == "implicit":
+            xy = torch.rand(b * t, cfg.queries_per_frame, 2, generator=generator) * 2.0 - 1.0
+            pred, target = self.decoder(maps, xy, phase), field_at(scaled, xy)
+        else:  # no query points: every marker
+            pred, target = self.decoder(maps, rows, cols, phase), scaled.reshape(b * t, -1, 3)
         kl = 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).mean()
         return torch.stack([F.mse_loss(pred, target), kl])

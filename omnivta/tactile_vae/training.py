@@ -41,7 +41,7 @@ from vtbench.learning.trainer import TrainConfig, Trainer
 
 DEFAULT_DATA = "runs/data/standard"
 DEFAULT_OUT = "runs/train/{model}"
-MODELS = ("tactile_vae", "pointnet")
+MODELS = ("tactile_vae", "pointnet")  # the trainable tactile field models
 HELD_OUT_SEED = 1_000_000  # probe sessions of held-out clips start at this seed
 
 
@@ -94,15 +94,15 @@ def build_clips(recipe: ClipRecipe, data_root: str | Path, held_out: bool) -> Ta
     return TactileClips(sources, recipe.frames, recipe.stride)
 
 
+CONFIGS = {"tactile_vae": TactileVAEConfig, "pointnet": PointNetConfig}
+
+
 def build_model(name: str, config=None):
-    """A fresh model of ``name`` (:data:`MODELS`) with its config (default if None)."""
-    if name == "tactile_vae":
-        cfg = config or TactileVAEConfig()
-        return TactileVAE(cfg), cfg
-    if name == "pointnet":
-        cfg = config or PointNetConfig()
-        return PointNetAE(cfg), cfg
-    raise ValueError(f"unknown tactile model {name!r}; valid: {', '.join(MODELS)}")
+    """A fresh model of ``name`` (:data:`MODELS`) with its config (the default if None)."""
+    if name not in CONFIGS:
+        raise ValueError(f"unknown tactile model {name!r}; valid: {', '.join(MODELS)}")
+    cfg = config or CONFIGS[name]()
+    return (TactileVAE if name == "tactile_vae" else PointNetAE)(cfg), cfg
 
 
 def load_model(path: str | Path):
@@ -114,8 +114,7 @@ def load_model(path: str | Path):
     name = ckpt.extra.get("component")
     if name not in MODELS:
         raise ValueError(f"{path} is not a tactile model checkpoint (component {name!r})")
-    cls = TactileVAEConfig if name == "tactile_vae" else PointNetConfig
-    model, _ = build_model(name, config_from_dict(cls, ckpt.configs["model"]))
+    model, _ = build_model(name, config_from_dict(CONFIGS[name], ckpt.configs["model"]))
     model.load_state_dict(ckpt.state_dict)
     return model.eval().requires_grad_(False), ckpt
 

@@ -91,3 +91,27 @@ def test_the_implicit_decoder_learns_a_field_and_interpolates_between_markers():
         truth = field_at(windows.flatten(0, 1), mid[keep].expand(len(windows) * 8, -1, -1))
         err = (decoded.flatten(0, 1) - truth).pow(2).mean().sqrt()
         assert err < 0.3 * spread
+
+
+@pytest.mark.parametrize("decoder", ["implicit", "grid", "grid_pe"])
+@pytest.mark.parametrize("spatial", [True, False])
+def test_the_ablation_variants_encode_and_decode_every_lattice(decoder, spatial):
+    """The paper's ablations: a decoder without query points (with or without positional
+    channels) and a latent of one token per step instead of a feature map."""
+    torch.manual_seed(0)
+    vae = TactileVAE(
+        TactileVAEConfig(width=8, latent_dim=4, decoder=decoder, spatial_latent=spatial)
+    )
+    for spec in SENSORS.values():
+        frames = torch.randn(2, 8, spec.rows, spec.cols, 3)
+        mean, _ = vae.encode(frames)
+        assert (mean.shape[-2:] == (1, 1)) != spatial
+        assert vae.reconstruct(frames).shape == frames.shape
+        loss = vae.loss({spec.name: frames}, torch.Generator().manual_seed(0))["loss"]
+        loss.backward()
+        assert torch.isfinite(loss)
+    if decoder != "implicit":
+        with pytest.raises(ValueError, match="no query points"):
+            vae.decode(mean, lattice_points(3, 3))
+    with pytest.raises(ValueError, match="valid: implicit, grid, grid_pe"):
+        TactileVAE(TactileVAEConfig(decoder="conv"))
