@@ -39,10 +39,39 @@ def columns(clips, recipe: ClipRecipe) -> list[tuple[str, dict[str, str | None]]
     return [(t, sel) for t, sel in cols if len(clips.indices(**sel))]
 
 
+# The paper's TactileVAE ablation: run directories of ``train --set ...`` beside the full model.
+ABLATIONS = {
+    "w/o implicit decoder": ("runs/train/tactile_vae-grid", "--set model.decoder=grid"),
+    "w/ position embedding": ("runs/train/tactile_vae-grid_pe", "--set model.decoder=grid_pe"),
+    "w/o spatial feature map": (
+        "runs/train/tactile_vae-token",
+        "--set model.spatial_latent=false",
+    ),
+}
+
+
+def _describe(path, ckpt) -> str:
+    return f"{path} (sha256 {ckpt.sha256[:12]}, step {ckpt.extra.get('step')})"
+
+
+def _score(methods: dict[str, Any], held, cols) -> dict[str, dict[str, dict]]:
+    rows: dict[str, dict[str, dict]] = {}
+    for name, m in methods.items():
+        rows[name] = {}
+        for title, sel in cols:
+            scores = reconstruction_scores(m, held, held.indices(**sel))
+            rows[name][title] = next(iter(scores.values()))
+    return rows
+
+
 def reconstruction_table(
-    vae: str | Path, pointnet: str | Path | None, data_root: str | Path = DEFAULT_DATA
+    vae: str | Path,
+    pointnet: str | Path | None,
+    data_root: str | Path = DEFAULT_DATA,
+    ablations: dict[str, str | Path] | None = None,
 ) -> dict[str, Any]:
-    """The table's JSON form (see the module docstring)."""
+    """The table's JSON form (see the module docstring); ``ablations`` maps an ablation's name
+    to its ``model.pt`` (those of :data:`ABLATIONS` that exist by default)."""
     model, ckpt = load_model(vae)
     recipe = config_from_dict(ClipRecipe, ckpt.configs["clips"])
     held = build_clips(recipe, data_root, held_out=True)
@@ -52,19 +81,21 @@ def reconstruction_table(
     sources = {"PCA": "fitted here on the training clips"}
     if pointnet is not None:
         methods["PointNet-AE"], pn = load_model(pointnet)
-        sources["PointNet-AE"] = (
-            f"{pointnet} (sha256 {pn.sha256[:12]}, step {pn.extra.get('step')})"
-        )
+        sources["PointNet-AE"] = _describe(pointnet, pn)
     methods["TactileVAE"] = model
-    sources["TactileVAE"] = f"{vae} (sha256 {ckpt.sha256[:12]}, step {ckpt.extra.get('step')})"
+    sources["TactileVAE"] = _describe(vae, ckpt)
     cols = columns(held, recipe)
-    rows = {}
-    for name, m in methods.items():
-        rows[name] = {}
-        for title, sel in cols:
-            scores = reconstruction_scores(m, held, held.indices(**sel))
-            rows[name][title] = next(iter(scores.values()))
-    zero = {t: rows["TactileVAE"][t]["zero_l2"] for t, _ in cols}
+    rows = _score(methods, held, cols)
+    if ablations is None:
+        ablations = {
+            name: Path(run) / "model.pt"
+            for name, (run, _) in ABLATIONS.items()
+            if (Path(run) / "model.pt").exists()
+        }
+    variants = {name: load_model(path) for name, path in ablations.items()}
+    sensor_cols = [(s, {"sensor": s}) for s in recipe.sensors if len(held.indices(sensor=s))]
+    ablation_models = {name: m for name, (m, _) in variants.items()}
+    ablation_models["w/ implicit decoder (full)"] = model
     return {
         "kind": "vtbench-component-table",
         "component": NAME,
@@ -73,33 +104,60 @@ def reconstruction_table(
         "held_out_clips": held.summary(),
         "models": sources,
         "columns": [t for t, _ in cols],
-        "zero_l2": zero,
+        "zero_l2": {t: rows["TactileVAE"][t]["zero_l2"] for t, _ in cols},
         "rows": rows,
+        "ablation": {
+            "models": {n: _describe(ablations[n], c) for n, (_, c) in variants.items()},
+            "not_trained": {
+                n: f"python -m vtbench.omnivta.tactile_vae train {flags} --out {run}"
+                for n, (run, flags) in ABLATIONS.items()
+                if n not in variants
+            },
+            "columns": [t for t, _ in sensor_cols],
+            "rows": _score(ablation_models, held, sensor_cols),
+        },
     }
 
 
-def table_markdown(doc: dict[str, Any]) -> str:
-    cols = doc["columns"]
+def _metric_table(rows: dict, cols: list[str], zero: dict | None = None) -> str:
     header = ["method"] + [f"{c} {m}" for c in cols for m in ("L2", "cos")]
     body = [
-        [name] + [f"{r[c][m]:.3f}" for c in cols for m in ("l2", "cos")]
-        for name, r in doc["rows"].items()
+        [name] + [f"{r[c][m]:.3f}" for c in cols for m in ("l2", "cos")] for name, r in rows.items()
     ]
-    body.append(["zero field"] + [v for c in cols for v in (f"{doc['zero_l2'][c]:.3f}", "-")])
+    if zero is not None:
+        body.append(["zero field"] + [v for c in cols for v in (f"{zero[c]:.3f}", "-")])
+    return markdown_table(header, body)
+
+
+def table_markdown(doc: dict[str, Any]) -> str:
+    ab = doc["ablation"]
     lines = [
         "# TactileVAE reconstruction",
         "",
         "Written by `python -m vtbench.omnivta.tactile_vae table`; held-out clips of 8 frames "
-        "(L2 in mm, lower is better; cosine, higher is better).",
+        "(L2 in mm, lower is better; cosine, higher is better; definitions in "
+        "`vtbench/learning/reconstruction.py`). PCA and PointNet-AE have the TactileVAE's latent "
+        "size per frame.",
         "",
-        markdown_table(header, body),
+        _metric_table(doc["rows"], doc["columns"], doc["zero_l2"]),
         "",
         "Models: " + "; ".join(f"{k}: {v}" for k, v in doc["models"].items()) + ".",
         "",
         "Held-out clips: " + ", ".join(f"{k} {v}" for k, v in doc["held_out_clips"].items()) + ".",
         "",
+        "## Ablation over the three sensors",
+        "",
+        "Every held-out clip of each sensor (Xense: demonstrations and probe bench; the others: "
+        "the probe bench).",
+        "",
+        _metric_table(ab["rows"], ab["columns"]),
+        "",
     ]
-    return "\n".join(lines)
+    if ab["models"]:
+        lines += ["Variants: " + "; ".join(f"{k}: {v}" for k, v in ab["models"].items()) + ".", ""]
+    for name, command in ab["not_trained"].items():
+        lines.append(f"- {name}: not trained yet (`{command}`)")
+    return "\n".join(lines) + "\n"
 
 
 def write_table(doc: dict[str, Any], directory: str | Path = DEFAULT_DIR) -> Path:

@@ -118,3 +118,40 @@ def test_the_vae_learns_two_lattices_through_the_trainer_and_resumes(tmp_path, m
     clip = train_set[0]["frames"][None]
     assert torch.equal(loaded.reconstruct(clip), whole.ema.model.reconstruct(clip))
     assert (tmp_path / "whole" / "eval.csv").read_text().startswith("step,dim,l2_mm,zero_l2_mm")
+
+
+def test_the_reconstruction_table_scores_every_method_on_held_out_clips(tmp_path, monkeypatch):
+    """The table command end to end on probe-bench clips of one sensor: PCA, PointNet-AE and the
+    TactileVAE scored on the same held-out clips, the untrained ablations listed with the
+    command that trains them."""
+    import json
+
+    from vtbench.omnivta.tactile_vae.table import reconstruction_table, write_table
+    from vtbench.omnivta.tactile_vae.training import ClipRecipe, train
+
+    monkeypatch.chdir(tmp_path)
+    recipe = ClipRecipe(
+        families=(), sensors=("gelsight_mini",), probe_sessions=4, held_out_probe_sessions=2
+    )
+    cfg = TrainConfig(
+        steps=4, batch_size=8, eval_every=4, eval_windows=8, optim=OptimConfig(total_steps=4)
+    )
+    for model in ("tactile_vae", "pointnet"):
+        train(model, out=f"runs/{model}", recipe=recipe, train_config=cfg, progress=False)
+    doc = reconstruction_table("runs/tactile_vae/model.pt", "runs/pointnet/model.pt")
+    assert doc["columns"] == ["probe gelsight_mini"]
+    col = "probe gelsight_mini"
+    rows = doc["rows"]
+    assert list(rows) == ["PCA", "PointNet-AE", "TactileVAE"]
+    assert rows["PCA"][col]["l2"] < 0.8 * doc["zero_l2"][col]  # 12 components of a 9 x 7 field
+    assert all(0.0 <= r[col]["l2"] and -1.0 <= r[col]["cos"] <= 1.0 for r in rows.values())
+    assert set(doc["ablation"]["not_trained"]) == {
+        "w/o implicit decoder",
+        "w/ position embedding",
+        "w/o spatial feature map",
+    }
+    md = write_table(doc, "components")
+    assert "| PCA |" in md.read_text() and "--set model.decoder=grid" in md.read_text()
+    assert json.loads((tmp_path / "components" / "tactile_vae.json").read_text()) == json.loads(
+        json.dumps(doc)
+    )
