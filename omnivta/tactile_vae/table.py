@@ -1,8 +1,8 @@
 """The paper's TactileVAE table: reconstruction L2 and cosine per family, against PCA and a
 PointNet autoencoder at the same latent size, on held-out clips.
 
-``python -m vtbench.omnivta.tactile_vae table [--vae PATH] [--pointnet PATH] [--out DIR]``
-writes ``tactile_vae.md`` and ``tactile_vae.json`` under ``leaderboard/components/``. Columns:
+``vtbench components table tactile_vae`` writes ``tactile_vae.md`` and ``tactile_vae.json``
+under ``leaderboard/components/`` from the committed checkpoints. Columns:
 each family's held-out demonstration clips (Xense, the standard sets' sensor), then the held-out
 probe-bench clips of each sensor. Metrics as :mod:`vtbench.learning.reconstruction` defines them
 (L2 in mm over every marker; cosine over the markers that moved more than 0.05 mm). The paper's
@@ -109,7 +109,7 @@ def reconstruction_table(
         "ablation": {
             "models": {n: _describe(ablations[n], c) for n, (_, c) in variants.items()},
             "not_trained": {
-                n: f"python -m vtbench.omnivta.tactile_vae train {flags} --out {run}"
+                n: f"vtbench train --component tactile_vae {flags} --out {run}"
                 for n, (run, flags) in ABLATIONS.items()
                 if n not in variants
             },
@@ -134,7 +134,7 @@ def table_markdown(doc: dict[str, Any]) -> str:
     lines = [
         "# TactileVAE reconstruction",
         "",
-        "Written by `python -m vtbench.omnivta.tactile_vae table`; held-out clips of 8 frames "
+        "Written by `vtbench components table tactile_vae`; held-out clips of 8 frames "
         "(L2 in mm, lower is better; cosine, higher is better; definitions in "
         "`vtbench/learning/reconstruction.py`). PCA and PointNet-AE have the TactileVAE's latent "
         "size per frame.",

@@ -1,8 +1,8 @@
 """Training the TactileVAE (and its PointNet baseline): the data recipe and one resumable run
 through the shared trainer.
 
-``python -m vtbench.omnivta.tactile_vae train [--model tactile_vae|pointnet] [--out DIR]
-[--steps N] [--resume]``.
+``vtbench train --component tactile_vae|tactile_pointnet [--out DIR] [--steps N] [--resume]
+[--set model.FIELD=VALUE] [--install]``.
 
 Data (:class:`ClipRecipe`; the paper trains on 20% of its demonstrations plus interactions with
 ten extra objects): both pads of every fifth training episode of each family's standard set
@@ -41,7 +41,8 @@ from vtbench.learning.trainer import TrainConfig, Trainer
 
 DEFAULT_DATA = "runs/data/standard"
 DEFAULT_OUT = "runs/train/{model}"
-MODELS = ("tactile_vae", "pointnet")  # the trainable tactile field models
+MODELS = ("tactile_vae", "tactile_pointnet")  # the trainable tactile field models
+CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"  # committed: <model>.pt
 HELD_OUT_SEED = 1_000_000  # probe sessions of held-out clips start at this seed
 
 
@@ -94,7 +95,7 @@ def build_clips(recipe: ClipRecipe, data_root: str | Path, held_out: bool) -> Ta
     return TactileClips(sources, recipe.frames, recipe.stride)
 
 
-CONFIGS = {"tactile_vae": TactileVAEConfig, "pointnet": PointNetConfig}
+CONFIGS = {"tactile_vae": TactileVAEConfig, "tactile_pointnet": PointNetConfig}
 
 
 def build_model(name: str, config=None):
@@ -165,3 +166,39 @@ def train(
         metric=ReconstructionError(val_set.sensors),
     )
     return trainer.run(resume=resume)
+
+
+def component_trainer(name: str):
+    """``name``'s ``Component.train``: ``--set`` overrides of ``model.*`` (its config) and
+    ``train.*`` (:data:`TRAIN_CONFIG`), and ``install`` copying the model into
+    :data:`CHECKPOINT_DIR` as ``<name>.pt``."""
+
+    def run(out=None, data=None, steps=None, resume=False, overrides=None, install=False, **kw):
+        import shutil
+
+        from vtbench.agents.checkpoint import sidecar_path
+        from vtbench.learning.config import with_overrides
+
+        overrides = dict(overrides or {})
+        unknown = sorted(k for k in overrides if k.split(".")[0] not in ("model", "train"))
+        if unknown:
+            raise ValueError(f"{name} takes model.<field> and train.<field> overrides: {unknown}")
+        summary = train(
+            name,
+            out,
+            data or DEFAULT_DATA,
+            steps,
+            resume,
+            config=with_overrides(CONFIGS[name](), "model", overrides),
+            train_config=with_overrides(TRAIN_CONFIG, "train", overrides),
+            **kw,
+        )
+        if install:
+            CHECKPOINT_DIR.mkdir(parents=True, exist_ok=True)
+            dest = CHECKPOINT_DIR / f"{name}.pt"
+            shutil.copyfile(summary["model"], dest)
+            shutil.copyfile(sidecar_path(summary["model"]), sidecar_path(dest))
+            summary["installed"] = str(dest)
+        return summary
+
+    return run

@@ -11,6 +11,7 @@ from vtbench.omnivta.tactile_vae.training import load_model
 
 from vtbench.agents.checkpoint import TrainingContext
 from vtbench.data.tactile_clips import CONTACT_MM, ClipSource, TactileClips, touching_span
+from vtbench.learning.components import load_component
 from vtbench.learning.config import OptimConfig
 from vtbench.learning.reconstruction import ReconstructionError, frame_errors
 from vtbench.learning.trainer import TrainConfig, Trainer
@@ -115,6 +116,8 @@ def test_the_vae_learns_two_lattices_through_the_trainer_and_resumes(tmp_path, m
         assert torch.equal(v, resumed.ema.model.state_dict()[k]), k
     loaded, ckpt = load_model(tmp_path / "whole" / "model.pt")
     assert ckpt.context.sensor == ("gelsight_mini", "tac3d")
+    by_name = load_component("tactile_vae", tmp_path / "whole" / "model.pt")
+    assert torch.equal(by_name.scale, loaded.scale)
     clip = train_set[0]["frames"][None]
     assert torch.equal(loaded.reconstruct(clip), whole.ema.model.reconstruct(clip))
     assert (tmp_path / "whole" / "eval.csv").read_text().startswith("step,dim,l2_mm,zero_l2_mm")
@@ -136,9 +139,9 @@ def test_the_reconstruction_table_scores_every_method_on_held_out_clips(tmp_path
     cfg = TrainConfig(
         steps=4, batch_size=8, eval_every=4, eval_windows=8, optim=OptimConfig(total_steps=4)
     )
-    for model in ("tactile_vae", "pointnet"):
+    for model in ("tactile_vae", "tactile_pointnet"):
         train(model, out=f"runs/{model}", recipe=recipe, train_config=cfg, progress=False)
-    doc = reconstruction_table("runs/tactile_vae/model.pt", "runs/pointnet/model.pt")
+    doc = reconstruction_table("runs/tactile_vae/model.pt", "runs/tactile_pointnet/model.pt")
     assert doc["columns"] == ["probe gelsight_mini"]
     col = "probe gelsight_mini"
     rows = doc["rows"]

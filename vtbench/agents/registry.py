@@ -147,15 +147,17 @@ def _broken(name: str, source: str, exc: BaseException) -> AgentEntry:
     return AgentEntry(name, source, load, f"import failed: {exc!r}")
 
 
-def _scan_in_tree() -> dict[str, AgentEntry]:
-    found: dict[str, AgentEntry] = {}
+def in_tree_modules(on_error: Callable[[str, str, BaseException], None] | None = None):
+    """``(module, short name, module name)`` of the in-tree packages (:data:`IN_TREE_PACKAGES`)
+    and of every public module or package directly in them, imported; a module that fails to
+    import goes to ``on_error(short name, module name, exc)`` (default: a warning) and is
+    skipped. Agents (``AGENT``) and learned components (``COMPONENT``) are found this way."""
     for pkg_name in IN_TREE_PACKAGES:
         try:
             pkg = importlib.import_module(pkg_name)
         except ImportError:
             continue
-        for name, entry in _from_module(pkg, pkg_name.rsplit(".", 1)[-1], pkg_name).items():
-            found.setdefault(name, entry)
+        yield pkg, pkg_name.rsplit(".", 1)[-1], pkg_name
         for info in pkgutil.iter_modules(getattr(pkg, "__path__", [])):
             if info.name.startswith("_"):
                 continue
@@ -163,14 +165,23 @@ def _scan_in_tree() -> dict[str, AgentEntry]:
             try:
                 module = importlib.import_module(mod_name)
             except Exception as exc:
-                if info.name in RESERVED:
-                    found.setdefault(info.name, _broken(info.name, mod_name, exc))
-                warnings.warn(
-                    f"in-tree agent module {mod_name} failed to import: {exc!r}", stacklevel=2
-                )
+                if on_error is not None:
+                    on_error(info.name, mod_name, exc)
+                warnings.warn(f"in-tree module {mod_name} failed to import: {exc!r}", stacklevel=2)
                 continue
-            for name, entry in _from_module(module, info.name, mod_name).items():
-                found.setdefault(name, entry)
+            yield module, info.name, mod_name
+
+
+def _scan_in_tree() -> dict[str, AgentEntry]:
+    found: dict[str, AgentEntry] = {}
+
+    def reserve_broken(name, mod_name, exc):
+        if name in RESERVED:
+            found.setdefault(name, _broken(name, mod_name, exc))
+
+    for module, name, mod_name in in_tree_modules(reserve_broken):
+        for agent, entry in _from_module(module, name, mod_name).items():
+            found.setdefault(agent, entry)
     return found
 
 

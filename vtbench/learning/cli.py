@@ -1,4 +1,6 @@
-"""``vtbench train --agent NAME --task FAMILY``: trains a learned agent on a demonstration set."""
+"""``vtbench train``: trains a learned agent on a family's demonstration set
+(``--agent NAME --task FAMILY``) or a learned component (``--component NAME``), and
+``vtbench components list|table``."""
 
 from __future__ import annotations
 
@@ -21,8 +23,12 @@ def add_commands(sub) -> None:
         "model), loss.csv, loss.png and eval.csv (held-out action error per dimension beside "
         "the data's spread). Interrupt with Ctrl-C / SIGTERM and continue with --resume.",
     )
-    p.add_argument("--agent", required=True, help="a trainable agent (vtbench list agents)")
-    p.add_argument("--task", required=True, help="task family of the demonstrations")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--agent", help="a trainable agent (vtbench list agents)")
+    who.add_argument(
+        "--component", help="a learned component, e.g. tactile_vae (vtbench components list)"
+    )
+    p.add_argument("--task", default=None, help="task family of the demonstrations (agents)")
     p.add_argument("--data", default=None, help=f"dataset directory (default {DEFAULT_DATA})")
     p.add_argument("--out", default=None, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--steps", type=int, default=None, help="optimisation steps (agent default)")
@@ -51,10 +57,28 @@ def add_commands(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
+    c = sub.add_parser("components", help="learned components: list them, write their tables")
+    c_sub = c.add_subparsers(dest="components_command", metavar="ACTION")
+    c_sub.required = True
+    c_sub.add_parser("list", help="the learned components").set_defaults(func=cmd_components_list)
+    t = c_sub.add_parser("table", help="write a component's measurement table")
+    t.add_argument("name", help="component name")
+    t.add_argument("--out", default="leaderboard/components", help="directory of the table")
+    t.set_defaults(func=cmd_components_table)
+
+
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
 
 def cmd_train(args) -> int:
     from vtbench.agents.registry import get_agent_factory
 
+    if args.component:
+        return train_component(args)
+    if args.task is None:
+        return _error("--agent needs --task FAMILY (the demonstrations to train on)")
     factory = get_agent_factory(args.agent)
     if not callable(getattr(factory, "train", None)):
         print(
@@ -91,4 +115,56 @@ def cmd_train(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def train_component(args) -> int:
+    from vtbench.core.errors import UnknownNameError
+    from vtbench.learning.components import get_component
+
+    if args.task is not None or args.sweep_inference_steps:
+        return _error("--task and --sweep-inference-steps are for agents, not --component")
+    try:
+        summary = get_component(args.component).train(
+            out=args.out,
+            data=args.data,
+            steps=args.steps,
+            resume=args.resume,
+            overrides=parse_key_values(args.set, "--set"),
+            install=args.install,
+            progress=not args.no_progress,
+        )
+    except (UnknownNameError, FileNotFoundError, FileExistsError, ValueError) as exc:
+        return _error(str(exc))
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_components_list(args) -> int:
+    from vtbench.learning.components import components
+
+    print("| component | checkpoint | description |")
+    print("| --- | --- | --- |")
+    for name, c in sorted(components().items()):
+        state = "committed" if c.checkpoint.exists() else "not trained"
+        print(f"| {name} | {state} | {c.description} |")
+    return 0
+
+
+def cmd_components_table(args) -> int:
+    from vtbench.core.errors import UnknownNameError
+    from vtbench.learning.components import get_component
+
+    try:
+        c = get_component(args.name)
+        if c.table is None:
+            return _error(f"component {args.name!r} has no table")
+        if not c.checkpoint.exists():
+            return _error(
+                f"{c.checkpoint} is not there; train it with: vtbench train --component "
+                f"{args.name} --install"
+            )
+        print(f"wrote {c.table(args.out)}")
+    except (UnknownNameError, FileNotFoundError, ValueError) as exc:
+        return _error(str(exc))
     return 0
