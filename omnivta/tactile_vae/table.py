@@ -19,17 +19,21 @@ from typing import Any
 from vtbench.omnivta.tactile_vae.baselines import PCAReconstruction
 from vtbench.omnivta.tactile_vae.training import (
     DEFAULT_DATA,
+    HELD_OUT_SEED,
     ClipRecipe,
     build_clips,
     load_model,
 )
 
+from vtbench.data.tactile_clips import TactileClips, probe_sources
 from vtbench.eval.tables import markdown_table
 from vtbench.learning.config import config_from_dict
 from vtbench.learning.reconstruction import reconstruction_scores
 
 DEFAULT_DIR = "leaderboard/components"
 NAME = "tactile_vae"
+CI_SESSIONS = 2  # held-out probe sessions per sensor that the tests re-score (``ci_slice``)
+CI_TOLERANCE = 1e-4  # absolute, on L2 (mm) and cosine: float sums differ across CPUs
 
 
 def columns(clips, recipe: ClipRecipe) -> list[tuple[str, dict[str, str | None]]]:
@@ -48,6 +52,16 @@ ABLATIONS = {
         "--set model.spatial_latent=false",
     ),
 }
+
+
+def ci_slice(model, recipe: ClipRecipe) -> dict[str, dict]:
+    """Per sensor, the scores on the first :data:`CI_SESSIONS` held-out probe sessions: a
+    slice the test suite recomputes from the committed checkpoints in seconds (no standard
+    sets needed) and compares with the committed table within :data:`CI_TOLERANCE`."""
+    seeds = range(HELD_OUT_SEED, HELD_OUT_SEED + CI_SESSIONS)
+    sources = [src for s in recipe.sensors for src in probe_sources(s, seeds)]
+    clips = TactileClips(sources, recipe.frames, recipe.stride)
+    return reconstruction_scores(model, clips, range(len(clips)))
 
 
 def _describe(path, ckpt) -> str:
@@ -79,9 +93,11 @@ def reconstruction_table(
         "PCA": PCAReconstruction(build_clips(recipe, data_root, held_out=False))
     }
     sources = {"PCA": "fitted here on the training clips"}
+    trained = [(model, ckpt)]
     if pointnet is not None:
         methods["PointNet-AE"], pn = load_model(pointnet)
         sources["PointNet-AE"] = _describe(pointnet, pn)
+        trained.append((methods["PointNet-AE"], pn))
     methods["TactileVAE"] = model
     sources["TactileVAE"] = _describe(vae, ckpt)
     cols = columns(held, recipe)
@@ -106,6 +122,10 @@ def reconstruction_table(
         "columns": [t for t, _ in cols],
         "zero_l2": {t: rows["TactileVAE"][t]["zero_l2"] for t, _ in cols},
         "rows": rows,
+        "ci_slice": {
+            c.extra["component"]: {"sha256": c.sha256, "scores": ci_slice(m, recipe)}
+            for m, c in trained
+        },
         "ablation": {
             "models": {n: _describe(ablations[n], c) for n, (_, c) in variants.items()},
             "not_trained": {

@@ -3,6 +3,9 @@ and a run through the shared trainer that learns and resumes."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -12,7 +15,7 @@ from vtbench.omnivta.tactile_vae.training import load_model
 from vtbench.agents.checkpoint import TrainingContext
 from vtbench.data.tactile_clips import CONTACT_MM, ClipSource, TactileClips, touching_span
 from vtbench.learning.components import load_component
-from vtbench.learning.config import OptimConfig
+from vtbench.learning.config import OptimConfig, config_from_dict
 from vtbench.learning.reconstruction import ReconstructionError, frame_errors
 from vtbench.learning.trainer import TrainConfig, Trainer
 from vtbench.sensors.probe import random_session
@@ -127,8 +130,6 @@ def test_the_reconstruction_table_scores_every_method_on_held_out_clips(tmp_path
     """The table command end to end on probe-bench clips of one sensor: PCA, PointNet-AE and the
     TactileVAE scored on the same held-out clips, the untrained ablations listed with the
     command that trains them."""
-    import json
-
     from vtbench.omnivta.tactile_vae.table import reconstruction_table, write_table
     from vtbench.omnivta.tactile_vae.training import ClipRecipe, train
 
@@ -158,3 +159,30 @@ def test_the_reconstruction_table_scores_every_method_on_held_out_clips(tmp_path
     assert json.loads((tmp_path / "components" / "tactile_vae.json").read_text()) == json.loads(
         json.dumps(doc)
     )
+    assert set(doc["ci_slice"]) == {"tactile_vae", "tactile_pointnet"}
+
+
+COMMITTED_TABLE = (
+    Path(__file__).resolve().parents[2] / "leaderboard" / "components" / "tactile_vae.json"
+)
+
+
+@pytest.mark.skipif(not COMMITTED_TABLE.exists(), reason="no TactileVAE table committed yet")
+def test_the_committed_table_recomputes_on_its_slice_from_the_committed_checkpoints():
+    """The committed table's held-out probe slice, re-scored from the committed checkpoints
+    (which must be the ones the table names), matches within the stated tolerance."""
+    from vtbench.omnivta.tactile_vae.table import CI_TOLERANCE, ci_slice
+    from vtbench.omnivta.tactile_vae.training import ClipRecipe
+
+    from vtbench.learning.components import get_component
+
+    doc = json.loads(COMMITTED_TABLE.read_text())
+    assert doc["ci_slice"], "the table has no slice to re-check"
+    for name, committed in doc["ci_slice"].items():
+        model, ckpt = load_model(get_component(name).checkpoint)
+        assert ckpt.sha256 == committed["sha256"], f"{name}: the table was made by another model"
+        recipe = config_from_dict(ClipRecipe, ckpt.configs["clips"])
+        got = ci_slice(model, recipe)
+        for sensor, scores in committed["scores"].items():
+            for metric in ("l2", "cos"):
+                assert got[sensor][metric] == pytest.approx(scores[metric], abs=CI_TOLERANCE)
