@@ -48,9 +48,17 @@ def lattice_key(rows: int, cols: int) -> str:
 
 
 class PCAReconstruction:
-    """Per lattice, a PCA of the training frames with the TactileVAE's latent size."""
+    """Per lattice, a PCA of the training frames with the TactileVAE's latent size, or with
+    ``components`` per frame on every lattice (15: the PCA tactile features of RDP and of
+    DP+tactile)."""
 
-    def __init__(self, clips, cfg: TactileVAEConfig = TactileVAEConfig(), seed: int = 0):
+    def __init__(
+        self,
+        clips,
+        cfg: TactileVAEConfig = TactileVAEConfig(),
+        seed: int = 0,
+        components: int | None = None,
+    ):
         self.pcas: dict[str, PCAEncoder] = {}
         rng = np.random.default_rng([int(seed), 0x9CA])
         by_lattice: dict[str, list[np.ndarray]] = {}
@@ -61,7 +69,7 @@ class PCAReconstruction:
             if len(frames) > PCA_FIT_FRAMES:
                 frames = frames[np.sort(rng.choice(len(frames), PCA_FIT_FRAMES, replace=False))]
             rows, cols = frames.shape[1:3]
-            k = latent_size_per_frame(cfg, rows, cols)
+            k = components or latent_size_per_frame(cfg, rows, cols)
             self.pcas[key] = PCAEncoder(rows * cols * 3, PCAConfig(components=k)).fit(frames)
 
     @torch.no_grad()

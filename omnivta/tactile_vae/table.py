@@ -65,7 +65,7 @@ def ci_slice(model, recipe: ClipRecipe) -> dict[str, dict]:
 
 
 def _describe(path, ckpt) -> str:
-    return f"{path} (sha256 {ckpt.sha256[:12]}, step {ckpt.extra.get('step')})"
+    return f"{Path(path).name} (sha256 {ckpt.sha256[:12]}, step {ckpt.extra.get('step')})"
 
 
 def _score(methods: dict[str, Any], held, cols) -> dict[str, dict[str, dict]]:
@@ -89,10 +89,16 @@ def reconstruction_table(
     model, ckpt = load_model(vae)
     recipe = config_from_dict(ClipRecipe, ckpt.configs["clips"])
     held = build_clips(recipe, data_root, held_out=True)
+    train_clips = build_clips(recipe, data_root, held_out=False)
     methods: dict[str, Any] = {
-        "PCA": PCAReconstruction(build_clips(recipe, data_root, held_out=False))
+        "PCA": PCAReconstruction(train_clips),
+        "PCA-15": PCAReconstruction(train_clips, components=15),
     }
-    sources = {"PCA": "fitted here on the training clips"}
+    del train_clips
+    sources = {
+        "PCA": "fitted here on the training clips, the TactileVAE's latent size per frame",
+        "PCA-15": "the same with 15 components per frame (RDP's and DP+tactile's tactile features)",
+    }
     trained = [(model, ckpt)]
     if pointnet is not None:
         methods["PointNet-AE"], pn = load_model(pointnet)

@@ -146,7 +146,7 @@ def test_the_reconstruction_table_scores_every_method_on_held_out_clips(tmp_path
     assert doc["columns"] == ["probe gelsight_mini"]
     col = "probe gelsight_mini"
     rows = doc["rows"]
-    assert list(rows) == ["PCA", "PointNet-AE", "TactileVAE"]
+    assert list(rows) == ["PCA", "PCA-15", "PointNet-AE", "TactileVAE"]
     assert rows["PCA"][col]["l2"] < 0.8 * doc["zero_l2"][col]  # 12 components of a 9 x 7 field
     assert all(0.0 <= r[col]["l2"] and -1.0 <= r[col]["cos"] <= 1.0 for r in rows.values())
     assert set(doc["ablation"]["not_trained"]) == {
