@@ -41,6 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli_error(msg: str) -> int:
+    """Prints ``error: msg`` to stderr; returns the exit status of a refused command (2)."""
+    import sys
+
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
 def parse_key_values(pairs: list[str], flag: str) -> dict:
     """``KEY=VALUE`` command-line pairs as a dict, VALUE parsed as JSON where it can be."""
     import json

@@ -167,10 +167,10 @@ COMMITTED_TABLE = (
 )
 
 
-@pytest.mark.skipif(not COMMITTED_TABLE.exists(), reason="no TactileVAE table committed yet")
 def test_the_committed_table_recomputes_on_its_slice_from_the_committed_checkpoints():
     """The committed table's held-out probe slice, re-scored from the committed checkpoints
     (which must be the ones the table names), matches within the stated tolerance."""
+    assert COMMITTED_TABLE.exists(), "leaderboard/components/tactile_vae.json is not committed"
     from vtbench.omnivta.tactile_vae.table import CI_TOLERANCE, ci_slice
     from vtbench.omnivta.tactile_vae.training import ClipRecipe
 

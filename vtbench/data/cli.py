@@ -7,8 +7,8 @@ stays fast and works without the data extras installed.
 from __future__ import annotations
 
 import argparse
-import sys
 
+from vtbench.cli import cli_error as _err
 from vtbench.cli import parse_key_values
 
 
@@ -150,11 +150,6 @@ def add_commands(sub) -> None:
     b.add_argument("--workers", type=int, default=1, help="collection worker processes")
     b.add_argument("--no-progress", action="store_true")
     b.set_defaults(func=cmd_build)
-
-
-def _err(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
 
 
 def cmd_collect(args) -> int:

@@ -9,6 +9,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from vtbench.cli import cli_error as _error
 from vtbench.cli import parse_key_values
 
 LIST_WHAT = ("envs", "objects", "sensors", "agents", "protocols")
@@ -137,11 +138,6 @@ def add_commands(sub) -> None:
     cmp.add_argument("--alpha", type=float, default=0.05, help="significance level")
     cmp.add_argument("--json", action="store_true", help="print JSON instead of Markdown")
     cmp.set_defaults(func=cmd_leaderboard_compare)
-
-
-def _error(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
 
 
 def cmd_evaluate(args) -> int:

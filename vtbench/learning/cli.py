@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+from vtbench.cli import cli_error as _error
 from vtbench.cli import parse_key_values
 
 DEFAULT_DATA = "runs/data/standard/{family}"
@@ -65,11 +66,6 @@ def add_commands(sub) -> None:
     t.add_argument("name", help="component name")
     t.add_argument("--out", default="leaderboard/components", help="directory of the table")
     t.set_defaults(func=cmd_components_table)
-
-
-def _error(msg: str) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return 2
 
 
 def cmd_train(args) -> int:
