@@ -107,17 +107,16 @@ def build_model(name: str, config=None):
 
 
 def load_model(path: str | Path):
-    """A trained :data:`MODELS` model from its ``model.pt`` (EMA weights, eval mode)."""
-    from vtbench.agents.checkpoint import load_model_checkpoint
+    """A trained :data:`MODELS` model from its ``model.pt`` (EMA weights, eval mode), and its
+    checkpoint."""
+    from vtbench.learning.components import load_trained
     from vtbench.learning.config import config_from_dict
 
-    ckpt = load_model_checkpoint(path)
-    name = ckpt.extra.get("component")
-    if name not in MODELS:
-        raise ValueError(f"{path} is not a tactile model checkpoint (component {name!r})")
-    model, _ = build_model(name, config_from_dict(CONFIGS[name], ckpt.configs["model"]))
-    model.load_state_dict(ckpt.state_dict)
-    return model.eval().requires_grad_(False), ckpt
+    def build(ckpt):
+        name = ckpt.extra["component"]
+        return build_model(name, config_from_dict(CONFIGS[name], ckpt.configs["model"]))[0]
+
+    return load_trained(path, MODELS, build)
 
 
 def train(
@@ -169,36 +168,19 @@ def train(
 
 
 def component_trainer(name: str):
-    """``name``'s ``Component.train``: ``--set`` overrides of ``model.*`` (its config) and
-    ``train.*`` (:data:`TRAIN_CONFIG`), and ``install`` copying the model into
-    :data:`CHECKPOINT_DIR` as ``<name>.pt``."""
+    """``name``'s ``Component.train`` (:func:`vtbench.learning.components.component_trainer`)."""
+    from vtbench.learning.components import component_trainer as entry
 
-    def run(out=None, data=None, steps=None, resume=False, overrides=None, install=False, **kw):
-        import shutil
-
-        from vtbench.agents.checkpoint import sidecar_path
-        from vtbench.learning.config import with_overrides
-
-        overrides = dict(overrides or {})
-        unknown = sorted(k for k in overrides if k.split(".")[0] not in ("model", "train"))
-        if unknown:
-            raise ValueError(f"{name} takes model.<field> and train.<field> overrides: {unknown}")
-        summary = train(
+    def run(out, data, steps, resume, config, train_config, **kw):
+        return train(
             name,
             out,
             data or DEFAULT_DATA,
             steps,
             resume,
-            config=with_overrides(CONFIGS[name](), "model", overrides),
-            train_config=with_overrides(TRAIN_CONFIG, "train", overrides),
+            config=config,
+            train_config=train_config,
             **kw,
         )
-        if install:
-            CHECKPOINT_DIR.mkdir(parents=True, exist_ok=True)
-            dest = CHECKPOINT_DIR / f"{name}.pt"
-            shutil.copyfile(summary["model"], dest)
-            shutil.copyfile(sidecar_path(summary["model"]), sidecar_path(dest))
-            summary["installed"] = str(dest)
-        return summary
 
-    return run
+    return entry(name, run, CONFIGS[name](), TRAIN_CONFIG, CHECKPOINT_DIR)

@@ -63,6 +63,59 @@ def get_component(name: str) -> Component:
     return found[name]
 
 
+def component_trainer(
+    name: str, train: Callable[..., dict[str, Any]], model_config, train_config, checkpoint_dir
+) -> Callable[..., dict[str, Any]]:
+    """A :attr:`Component.train` from a component's own ``train(out, data, steps, resume,
+    config, train_config, **kw) -> summary``: ``overrides`` (``--set``) of ``model.*`` go to
+    ``model_config`` and of ``train.*`` to ``train_config``; ``install`` copies the trained
+    model (and its sha256 sidecar) to ``checkpoint_dir/<name>.pt``."""
+
+    def run(out=None, data=None, steps=None, resume=False, overrides=None, install=False, **kw):
+        import shutil
+
+        from vtbench.agents.checkpoint import sidecar_path
+        from vtbench.learning.config import with_overrides
+
+        overrides = dict(overrides or {})
+        unknown = sorted(k for k in overrides if k.split(".")[0] not in ("model", "train"))
+        if unknown:
+            raise ValueError(f"{name} takes model.<field> and train.<field> overrides: {unknown}")
+        summary = train(
+            out,
+            data,
+            steps,
+            resume,
+            config=with_overrides(model_config, "model", overrides),
+            train_config=with_overrides(train_config, "train", overrides),
+            **kw,
+        )
+        if install:
+            dest = Path(checkpoint_dir) / f"{name}.pt"
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(summary["model"], dest)
+            shutil.copyfile(sidecar_path(summary["model"]), sidecar_path(dest))
+            summary["installed"] = str(dest)
+        return summary
+
+    return run
+
+
+def load_trained(path: str | Path, names: tuple[str, ...], build: Callable[[Any], Any]):
+    """A trained component model from its ``model.pt``: ``build(checkpoint)`` makes the module
+    from the saved configs, the EMA weights are loaded, and it is returned in eval mode with
+    gradients off, beside the checkpoint. ``names``: the components the file may hold."""
+    from vtbench.agents.checkpoint import load_model_checkpoint
+
+    ckpt = load_model_checkpoint(path)
+    name = ckpt.extra.get("component")
+    if name not in names:
+        raise ValueError(f"{path} is not a {' / '.join(names)} checkpoint (component {name!r})")
+    model = build(ckpt)
+    model.load_state_dict(ckpt.state_dict)
+    return model.eval().requires_grad_(False), ckpt
+
+
 def load_component(name: str, checkpoint: str | Path | None = None):
     """The trained component ``name`` from ``checkpoint`` (default: its committed one)."""
     c = get_component(name)

@@ -33,16 +33,23 @@ def probe_fields(sensor: str, indenter: str, force: float) -> dict[str, np.ndarr
     return out
 
 
-def draw_fields(fields: dict[str, np.ndarray], path: Path, title: str = "") -> Path:
-    """Quiver arrows (x/y shear, exaggerated) over a heat map of the normal displacement."""
+def draw_fields(
+    fields: dict[str, np.ndarray], path: Path, title: str = "", columns: int | None = None
+) -> Path:
+    """Quiver arrows (x/y shear, exaggerated) over a heat map of the normal displacement, one
+    panel per field, ``columns`` panels per row (default: one row)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(fields), figsize=(3.2 * len(fields), 4.6), squeeze=False)
+    ncols = columns or len(fields)
+    nrows = -(-len(fields) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 4.6 * nrows), squeeze=False)
     vmax = max(float(f[..., 2].max()) for f in fields.values()) or 1.0
-    for ax, (name, f) in zip(axes[0], fields.items(), strict=True):
+    for ax in axes.flat[len(fields) :]:
+        ax.axis("off")
+    for ax, (name, f) in zip(axes.flat, fields.items(), strict=False):
         rows, cols = f.shape[:2]
         im = ax.imshow(f[..., 2], cmap="magma", vmin=0, vmax=vmax, origin="lower")
         yy, xx = np.mgrid[:rows, :cols]
@@ -61,7 +68,7 @@ def draw_fields(fields: dict[str, np.ndarray], path: Path, title: str = "") -> P
         ax.set_title(name)
         ax.set_xlabel("column (pad y)")
         ax.set_ylabel("row (pad x)")
-    fig.colorbar(im, ax=axes[0].tolist(), label="normal displacement u_z (mm)", shrink=0.8)
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="normal displacement u_z (mm)", shrink=0.8)
     if title:
         fig.suptitle(title)
     path.parent.mkdir(parents=True, exist_ok=True)
