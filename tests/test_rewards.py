@@ -100,3 +100,31 @@ def test_a_task_term_named_like_a_stage_is_refused(monkeypatch):
     with pytest.raises(ValueError, match=r"reward terms \['progress'\] clash"):
         env.step(np.zeros(7, np.float32))
     env.close()
+
+
+def test_the_progress_reward_mode_keeps_only_the_tasks_progress_term():
+    """``reward_mode="progress"`` (the reward before staging, for before/after learning curves):
+    the same episode, with reach, touch and grasp at zero and everything else unchanged."""
+    runs = {}
+    for mode in ("staged", "progress"):
+        env = gym.make("VT-Probe-v0", obs_mode="state", privileged=True, reward_mode=mode)
+        env.reset(seed=SEED)
+        rng = np.random.default_rng(1)
+        rows = []
+        for _ in range(40):
+            a = rng.uniform(-1, 1, 7).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(a)
+            rows.append((obs["proprio"].copy(), dict(info["reward_terms"])))
+            if terminated or truncated:
+                break
+        env.close()
+        runs[mode] = rows
+    assert len(runs["staged"]) == len(runs["progress"])
+    assert any(t["reach"] != 0 for _, t in runs["staged"])
+    for (p_staged, staged), (p_progress, progress) in zip(*runs.values(), strict=True):
+        np.testing.assert_array_equal(p_staged, p_progress)
+        assert progress["reach"] == progress["touch"] == progress["grasp"] == 0.0
+        for k in set(staged) - {"reach", "touch", "grasp"}:
+            assert progress[k] == staged[k], k
+    with pytest.raises(ValueError, match="reward_mode"):
+        gym.make("VT-Probe-v0", reward_mode="sparse")

@@ -56,3 +56,19 @@ def test_the_sb3_agent_says_what_it_needs(trained, tmp_path):
     with pytest.raises(ValueError, match="algo=PPO"):
         make_agent("sb3", str(bare))
     assert make_agent("sb3", str(bare), algo="PPO").env_kwargs == {}
+
+
+def test_a_rerun_keeps_finished_seeds_and_settings_are_checked(trained, capsys):
+    """``rl train`` resumes a cut-off run at its first unfinished seed; unknown PPO settings and
+    malformed KEY=VALUE options are refused with the valid names."""
+    out, path = trained
+    meta = json.loads(path.with_suffix(".json").read_text())
+    args = ["rl", "train", "--env", "VT-Probe-v0", "--seeds", "0", "--out", str(out)]
+    assert main([*args, "--steps", str(meta["steps"]), "--no-progress"]) == 0
+    assert "kept" in capsys.readouterr().out
+    with pytest.raises(ValueError, match=r"unknown PPO settings.*log_std_init"):
+        rl.train("VT-Probe-v0", 0, 64, out / "x", 1, progress=False, ppo={"lr": 1.0})
+    assert main([*args, "--steps", "1", "--ppo", "n_steps"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+    assert main([*args, "--steps", "1", "--ppo", "lr=1"]) == 2
+    assert "log_std_init" in capsys.readouterr().err

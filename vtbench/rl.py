@@ -45,7 +45,12 @@ PPO_KWARGS: dict[str, Any] = {
     "gae_lambda": 0.95,
     "clip_range": 0.2,
     "ent_coef": 0.0,
+    "log_std_init": 0.0,  # the policy's initial log standard deviation (SB3's default)
+    "open_gripper": False,  # start the policy's mean gripper command at fully open (+1)
 }
+POLICY_KEYS = ("log_std_init",)  # entries of PPO_KWARGS that go to the policy, not to PPO
+SETUP_KEYS = ("open_gripper",)  # entries applied to the built model
+GRIPPER = 6  # the action's gripper entry (absolute width target: -1 closed, +1 open)
 
 
 def _extractor_base():
@@ -116,6 +121,9 @@ def train(
 
     ``ppo`` overrides entries of :data:`PPO_KWARGS` (recorded in the sidecar)."""
     ppo = {**PPO_KWARGS, **(ppo or {})}
+    unknown = sorted(set(ppo) - set(PPO_KWARGS))
+    if unknown:
+        raise ValueError(f"unknown PPO settings {unknown}; valid: {', '.join(PPO_KWARGS)}")
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -128,14 +136,19 @@ def train(
     venv = SubprocVecEnv(thunks, start_method="forkserver") if workers > 1 else DummyVecEnv(thunks)
     venv = VecMonitor(venv, info_keywords=("is_success",))
     venv.seed(seed)
-    rows: list[tuple[int, float, float]] = []
+    curve_file = open(out / "curve.csv", "w", newline="")  # closed after learn()
+    curve = csv.writer(curve_file)
+    curve.writerow(["env_steps", "return", "success"])
 
     class Curve(BaseCallback):
+        """Appends each finished episode to ``curve.csv`` as it ends, so a run can be watched."""
+
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
                 ep = info.get("episode")
                 if ep is not None:
-                    rows.append((self.num_timesteps, float(ep["r"]), float(info["is_success"])))
+                    curve.writerow([self.num_timesteps, float(ep["r"]), float(info["is_success"])])
+            curve_file.flush()
             return True
 
     model = PPO(
@@ -143,12 +156,21 @@ def train(
         venv,
         seed=seed,
         device="cpu",
-        policy_kwargs={"features_extractor_class": TactileExtractor},
+        policy_kwargs={
+            "features_extractor_class": TactileExtractor,
+            **{k: ppo[k] for k in POLICY_KEYS},
+        },
         verbose=0,
-        **ppo,
+        **{k: v for k, v in ppo.items() if k not in POLICY_KEYS + SETUP_KEYS},
     )
+    if ppo["open_gripper"]:
+        with torch.no_grad():
+            model.policy.action_net.bias[GRIPPER] = 1.0
     t0 = time.perf_counter()
-    model.learn(total_timesteps=int(steps), callback=Curve(), progress_bar=progress)
+    try:
+        model.learn(total_timesteps=int(steps), callback=Curve(), progress_bar=progress)
+    finally:
+        curve_file.close()
     seconds = time.perf_counter() - t0
     venv.close()
     path = out / "model.zip"
@@ -164,10 +186,6 @@ def train(
         "ppo": ppo,
     }
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
-    with open(out / "curve.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["env_steps", "return", "success"])
-        w.writerows(rows)
     return path
 
 
@@ -234,6 +252,20 @@ def add_commands(sub) -> None:
     t.add_argument("--steps", type=int, default=200_000, help="env steps per seed")
     t.add_argument("--workers", type=int, default=2, help="env worker processes")
     t.add_argument("--out", default=None, help="run directory (default runs/rl/<env>)")
+    t.add_argument(
+        "--env-kwarg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an env kwarg (VALUE parsed as JSON if it can be), e.g. reward_mode=progress",
+    )
+    t.add_argument(
+        "--ppo",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"a PPO setting ({', '.join(PPO_KWARGS)}), e.g. log_std_init=-1",
+    )
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
     p = rl_sub.add_parser("plot", help="learning_curve.png of a run directory")
@@ -242,15 +274,33 @@ def add_commands(sub) -> None:
 
 
 def cmd_train(args) -> int:
+    """Trains each seed in turn; a seed whose ``model.zip`` already holds ``--steps`` env steps
+    is kept, so re-running the same command resumes a cut-off run at its first unfinished seed."""
+    from vtbench.cli import cli_error, parse_key_values
+
     out = Path(args.out or Path("runs") / "rl" / args.env)
+    try:
+        env_kwargs = parse_key_values(args.env_kwarg, "--env-kwarg")
+        ppo = parse_key_values(args.ppo, "--ppo")
+        unknown = sorted(set(ppo) - set(PPO_KWARGS))
+        if unknown:
+            raise ValueError(f"unknown PPO settings {unknown}; valid: {', '.join(PPO_KWARGS)}")
+    except ValueError as e:
+        return cli_error(str(e))
     for seed in [int(s) for s in args.seeds.split(",") if s]:
+        sidecar = out / f"seed{seed}" / "model.json"
+        if sidecar.exists() and json.loads(sidecar.read_text())["steps"] >= args.steps:
+            print(f"kept {sidecar.with_suffix('.zip')} (finished)")
+            continue
         path = train(
             args.env,
             seed,
             args.steps,
             out / f"seed{seed}",
             args.workers,
+            env_kwargs=env_kwargs,
             progress=not args.no_progress,
+            ppo=ppo,
         )
         print(f"wrote {path}")
     print(f"wrote {plot(out)}")

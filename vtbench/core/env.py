@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from vtbench.core.errors import check_range, unknown_name
 from vtbench.core.registry import get_task
-from vtbench.core.reward import DEFORMATION_COST, FAILURE_PENALTY, StageShaping
+from vtbench.core.reward import DEFORMATION_COST, FAILURE_PENALTY, REWARD_MODES, StageShaping
 from vtbench.core.task import Evaluation, Scene
 from vtbench.perturb import ActivePerturbation, Perturbation, PerturbContext, from_dict
 from vtbench.sensors.specs import get_sensor
@@ -65,7 +65,8 @@ class VTEnv(gym.Env):
     Env kwargs: ``embodiment`` (xarm7 | tacumi), ``sensor`` (xense | gelsight_mini | tac3d),
     ``obs_mode`` (state | tactile | rgb_tactile | all), ``image_size`` (int or (h, w)),
     ``privileged`` (add the task's object/tool state), ``camera_hz``, ``render_mode``
-    ("rgb_array"). Every other kwarg goes to the task's ``Config`` dataclass. Episodes are limited
+    ("rgb_array"), ``reward_mode`` ("staged": the staged dense terms of :mod:`vtbench.core.reward`;
+    "progress": only the task's progress term, the reward without staging). Every other kwarg goes to the task's ``Config`` dataclass. Episodes are limited
     by the TimeLimit wrapper ``gym.make`` adds (the task's ``max_episode_steps``).
     """
 
@@ -83,6 +84,7 @@ class VTEnv(gym.Env):
         camera_hz: float = 15.0,
         control_hz: float = 60.0,
         render_mode: str | None = None,
+        reward_mode: str = "staged",
         **task_kwargs: Any,
     ):
         task_cls = get_task(task)
@@ -90,6 +92,8 @@ class VTEnv(gym.Env):
             raise unknown_name("obs_mode", obs_mode, OBS_MODES)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise unknown_name("render_mode", render_mode, self.metadata["render_modes"])
+        if reward_mode not in REWARD_MODES:
+            raise unknown_name("reward_mode", reward_mode, REWARD_MODES)
         check_range("control_hz", control_hz, 10.0, 1000.0)
         check_range("camera_hz", camera_hz, 1.0, control_hz)
         if isinstance(image_size, int):
@@ -159,11 +163,12 @@ class VTEnv(gym.Env):
             "max_episode_steps": max_episode_steps,
             "camera_hz": camera_hz,
             "control_hz": control_hz,
+            "reward_mode": reward_mode,
             **dataclasses.asdict(self.task.config),
         }
         self._closed = False
         self._episode_ready = False
-        self._shaping = StageShaping()
+        self._shaping = StageShaping(REWARD_MODES[reward_mode])
 
     # ---------------------------------------------------------------------------------------------
     def _build_observation_space(self) -> spaces.Dict:

@@ -35,6 +35,13 @@ DEFORMATION_COST = 0.02  # per control step, times the normalised gel deformatio
 REACH_SCALE_M = 0.05  # distance at which the reach potential has fallen to 1 - tanh(1) = 0.24
 WEIGHTS: dict[str, float] = {"reach": 1.0, "touch": 1.0, "grasp": 1.0, "progress": 10.0}
 STAGE_TERMS = tuple(WEIGHTS)
+# ``reward_mode`` of the envs: "staged" shapes every stage; "progress" keeps only the task's own
+# progress term (reach, touch and grasp weighted 0): the reward before the staged terms, kept so a
+# learner's curve can be compared with and without them.
+REWARD_MODES: dict[str, dict[str, float]] = {
+    "staged": WEIGHTS,
+    "progress": {**{k: 0.0 for k in WEIGHTS}, "progress": WEIGHTS["progress"]},
+}
 LIFTED_M = 0.002  # the grasp stage of a picked object: raised this far clear of where it rested
 
 
