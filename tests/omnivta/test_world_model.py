@@ -145,3 +145,72 @@ def test_action_encodings_of_the_end_effector_history():
     assert np.all(np.diff(px[:, 1]) < 0)
     with pytest.raises(ValueError, match="action_encoding"):
         WorldModelConfig(action_encoding="polar")
+
+
+def echo_episodes(n: int, seed: int, steps: int = 8) -> list:
+    """Episodes of one window each, whose tactile latents are ``a, b, a, a, a, ...`` for random
+    maps ``a`` and ``b``: the future repeats the first conditioning step, so a predictor that
+    reads the conditioning steps beats holding the last latent (``b``) by far."""
+    from vtbench.omnivta.world_model.data import EpisodeLatents
+
+    rng = np.random.default_rng(seed)
+    flat = (steps, TACTILE[0], *TACTILE[2:])
+    out = []
+    for i in range(n):
+        a, b = rng.normal(size=(2, *TACTILE))
+        tactile = np.stack([a, b] + [a] * (steps - 2)).astype(np.float16)
+        visual = rng.normal(size=(steps, *VISUAL)).astype(np.float16)
+        proprio = np.tile(np.r_[0, 0, 0.2, 1, 0, 0, 0, -1, 0, 1], (4 * steps, 1))
+        ones = np.ones(flat, np.float16)
+        out.append(EpisodeLatents("probe", f"ep{i}", "xarm7", tactile, visual, ones, ones, proprio))
+    return out
+
+
+def test_the_deterministic_predictor_learns_an_echo_through_the_trainer_and_loads(tmp_path):
+    """Through the one trainer with the world model's held-out metric, the MSE objective beats
+    holding the last latent on echoes it has not seen; the checkpoint loads by component name."""
+    from vtbench.omnivta.world_model.data import LatentWindows
+    from vtbench.omnivta.world_model.training import LatentError, build_model
+
+    from vtbench.agents.checkpoint import TrainingContext
+    from vtbench.learning.components import load_component
+    from vtbench.learning.config import EMAConfig, OptimConfig
+    from vtbench.learning.trainer import TrainConfig, Trainer
+
+    cfg = WorldModelConfig(width=32, depth=1, heads=2, objective="mse", action_encoding="3d_rel")
+    train_set = LatentWindows(echo_episodes(200, 0), cfg.history, cfg.horizon, 1, "3d_rel")
+    val_set = LatentWindows(echo_episodes(20, 1), cfg.history, cfg.horizon, 3, "3d_rel")
+    torch.manual_seed(0)
+    model = build_model(cfg, train_set)
+    eps = train_set.episodes
+    model.fit(np.concatenate([e.tactile for e in eps]), np.concatenate([e.visual for e in eps]))
+    steps = 150
+    trainer = Trainer(
+        model,
+        train_set,
+        val_set,
+        TrainConfig(
+            steps=steps,
+            batch_size=16,
+            eval_every=steps,
+            eval_windows=32,
+            storage_dtype="float32",
+            optim=OptimConfig(lr=3e-3, warmup_steps=10, total_steps=steps),
+            ema=EMAConfig(max_decay=0.9),  # a short run: an EMA that keeps up
+        ),
+        tmp_path,
+        TrainingContext(family="probe", sensor="xense", embodiment="xarm7"),
+        configs={"model": cfg},
+        extra={
+            "component": "world_model_mse",
+            "shapes": {"tactile": list(TACTILE), "visual": list(VISUAL), "action_steps": 8},
+        },
+        progress=False,
+        metric=LatentError(),
+    )
+    trainer.run()
+    row = trainer.evals[-1]
+    assert all(v < 0.3 * r for v, r in zip(row["rmse"], row["hold_last_rmse"], strict=True)), row
+    loaded = load_component("world_model_mse", tmp_path / "model.pt")
+    sample = {k: v[None] for k, v in val_set[0].items()}
+    torch.testing.assert_close(loaded.predict(sample), trainer.ema.model.eval().predict(sample))
