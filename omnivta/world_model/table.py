@@ -10,7 +10,8 @@ For each window the models see the 2 conditioning latent steps (8 tactile frames
 frames, the end-effector history) and predict 6 latent steps (24 frames). Reported: L2 (mm) and
 cosine (:mod:`vtbench.learning.reconstruction`) of the decoded field against the recorded one at
 latent steps 2, 4 and 6, i.e. frames 8, 16 and 24 after the conditioning window (the last frame
-of each step), both pads, and their average. Methods:
+of each step), both pads, and averaged over all 24 predicted frames (``avg``, as the paper).
+Methods:
 
 - *last frame held*: the last conditioning frame, unchanged;
 - *linear extrapolation*: the last two conditioning latents extrapolated linearly, decoded;
@@ -69,12 +70,13 @@ VARIANTS = {
 
 
 def _decode(vae, z: torch.Tensor, lattice: tuple[int, int]) -> torch.Tensor:
-    """Latents (B, H, pads, C, h, w) -> the last frame of each reported step (B, pads, 3,
-    rows, cols, 3), mm."""
-    picked = z[:, [k - 1 for k in REPORT_STEPS]]
-    pads = [vae.decode_lattice(picked[:, :, p], *lattice) for p in range(z.shape[2])]
-    last = FRAMES_PER_STEP - 1
-    return torch.stack([f[:, last::FRAMES_PER_STEP] for f in pads], dim=1)
+    """Latents (B, H, pads, C, h, w) -> every decoded frame (B, pads, 4H, rows, cols, 3), mm."""
+    return torch.stack([vae.decode_lattice(z[:, :, p], *lattice) for p in range(z.shape[2])], 1)
+
+
+def report_frames() -> list[int]:
+    """Indices, among the predicted frames, of the last frame of each reported latent step."""
+    return [k * FRAMES_PER_STEP - 1 for k in REPORT_STEPS]
 
 
 class FieldWindows:
@@ -96,9 +98,8 @@ class FieldWindows:
                 }
             fields = cache[ep.name]  # (pads, T, rows, cols, 3)
             start = s * FRAMES_PER_STEP + c
-            frames = [start + k * FRAMES_PER_STEP - 1 for k in REPORT_STEPS]
-            t = fields[:, frames]
-            if np.abs(t).max() <= CONTACT_MM:
+            t = fields[:, start : start + windows.horizon * FRAMES_PER_STEP]
+            if np.abs(t[:, report_frames()]).max() <= CONTACT_MM:
                 continue
             keep.append(i)
             truth.append(t)
@@ -133,31 +134,31 @@ class SliceWindows:
 
 
 @torch.no_grad()
-def score_family(methods: dict[str, Any], fw: FieldWindows, vae) -> dict[str, dict]:
-    """Per method, per reported step (and ``avg``), ``l2`` / ``cos`` over the family's windows."""
+def score_family(methods: dict[str, Any], fw, vae) -> dict[str, dict]:
+    """Per method, ``l2`` / ``cos`` at each reported step and averaged over all predicted
+    frames (``avg``, as the paper's table)."""
     lattice = fw.truth.shape[-3:-1]
-    scores = {m: {k: FieldScores() for k in REPORT_STEPS} for m in methods}
+    frames = report_frames()
+    scores = {m: {k: FieldScores() for k in (*REPORT_STEPS, "avg")} for m in methods}
     for b, batch, truth, last in fw.batches():
         for name, method in methods.items():
             pred = method(batch, b, lattice, last)
-            for j, k in enumerate(REPORT_STEPS):
+            for j, k in zip(frames, REPORT_STEPS, strict=True):
                 scores[name][k].add(pred[:, :, j], truth[:, :, j])
-    out = {}
-    for name, per in scores.items():
-        rows = {f"step{k}": per[k].result() for k in REPORT_STEPS}
-        rows["avg"] = {
-            m: float(np.nanmean([rows[f"step{k}"][m] for k in REPORT_STEPS])) for m in ("l2", "cos")
-        }
-        out[name] = rows
-    return out
+            scores[name]["avg"].add(pred, truth)
+    return {
+        name: {(f"step{k}" if k != "avg" else k): s.result() for k, s in per.items()}
+        for name, per in scores.items()
+    }
 
 
 def predictors(vae, models: dict[str, Any], history: int) -> dict[str, Any]:
     """The table's methods as functions of (batch, batch offset, lattice, last frame) -> fields
-    (B, pads, 3, rows, cols, 3)."""
+    (B, pads, 24, rows, cols, 3)."""
 
     def held(batch, b, lattice, last):
-        return np.repeat(last[:, :, None], len(REPORT_STEPS), axis=2)
+        frames = (batch["tactile"].shape[1] - history) * FRAMES_PER_STEP
+        return np.repeat(last[:, :, None], frames, axis=2)
 
     def linear(batch, b, lattice, last):
         z = batch["tactile"]
@@ -186,16 +187,15 @@ def predictors(vae, models: dict[str, Any], history: int) -> dict[str, Any]:
 def generation_panels(model, vae, fw: FieldWindows, family: str) -> dict[str, np.ndarray]:
     """The paper's generation figure for one family: the held-out window whose recorded field
     at step 6 presses hardest, its more loaded pad, recorded and predicted at steps 2, 4, 6."""
-    load = np.abs(fw.truth[:, :, -1, ..., 2]).sum(axis=(-2, -1))  # (windows, pads)
+    load = np.abs(fw.truth[:, :, report_frames()[-1], ..., 2]).sum(axis=(-2, -1))  # (windows, pads)
     i, pad = np.unravel_index(int(np.argmax(load)), load.shape)
     batch = collate(fw.windows, fw.indices[i : i + 1])
     g = torch.Generator().manual_seed(0)
     pred = _decode(vae, model.predict(batch, generator=g), fw.truth.shape[-3:-1]).numpy()
     out = {}
-    for j, k in enumerate(REPORT_STEPS):
-        ahead = k * FRAMES_PER_STEP
-        out[f"{family} +{ahead}: recorded"] = fw.truth[i, pad, j]
-        out[f"{family} +{ahead}: VTWM"] = pred[0, pad, j]
+    for j in report_frames():
+        out[f"{family} +{j + 1}: recorded"] = fw.truth[i, pad, j]
+        out[f"{family} +{j + 1}: VTWM"] = pred[0, pad, j]
     return out
 
 
@@ -275,7 +275,8 @@ def prediction_table(
         "kind": "vtbench-component-table",
         "component": NAME,
         "metrics": "l2: RMS over markers of the 3-D error (mm); cos: mean over markers moved "
-        "> 0.05 mm; at latent steps 2, 4, 6 (frames 8, 16, 24 ahead), both pads",
+        "> 0.05 mm; at latent steps 2, 4, 6 (frames 8, 16, 24 ahead) and over all 24 predicted "
+        "frames (avg), both pads",
         "held_out_windows": counts,
         "models": described,
         "families": list(recipe.families),
@@ -315,7 +316,8 @@ def table_markdown(doc: dict[str, Any]) -> str:
         "",
         "Written by `vtbench components table world_model`. Cells: L2 (mm, lower is better) / "
         "cosine (higher is better) of the predicted field against the recorded one at latent "
-        "steps 2, 4 and 6 (frames 8, 16 and 24 after the 8 conditioning frames), both pads, on "
+        "steps 2, 4 and 6 (frames 8, 16 and 24 after the 8 conditioning frames) and over all 24 "
+        "predicted frames (avg), both pads, on "
         "held-out windows whose future touches (definitions in "
         "`omnivta/world_model/table.py`).",
         "",
@@ -327,7 +329,7 @@ def table_markdown(doc: dict[str, Any]) -> str:
         "",
         "## World-model ablation",
         "",
-        "Average over steps 2, 4 and 6 per family.",
+        "L2 / cosine over all 24 predicted frames, per family.",
         "",
         markdown_table(ab_header, ab_body),
         "",
