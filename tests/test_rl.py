@@ -72,3 +72,19 @@ def test_a_rerun_keeps_finished_seeds_and_settings_are_checked(trained, capsys):
     assert "KEY=VALUE" in capsys.readouterr().err
     assert main([*args, "--steps", "1", "--ppo", "lr=1"]) == 2
     assert "log_std_init" in capsys.readouterr().err
+
+
+def test_term_weights_retrain_on_reweighted_terms_and_leave_the_env_alone():
+    import gymnasium as gym
+
+    env = gym.make("VT-Probe-v0", obs_mode="state", privileged=True)
+    wrapped = rl.TermWeights(env, {"reach": 2.0, "failure": 0.0})
+    wrapped.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        _, reward, _, _, info = wrapped.step(rng.uniform(-1, 1, 7).astype(np.float32))
+        terms = info["reward_terms"]
+        expected = sum(v * {"reach": 2.0, "failure": 0.0}.get(k, 1.0) for k, v in terms.items())
+        assert reward == pytest.approx(expected)
+        assert info["reward_terms"] is terms and "reach" in terms
+    wrapped.close()

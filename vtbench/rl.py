@@ -98,11 +98,28 @@ def _drop_timestamps(env: gym.Env) -> gym.Env:
     return gym.wrappers.FilterObservation(env, keys)
 
 
-def _make_env(env_id: str, env_kwargs: dict[str, Any]):
+class TermWeights(gym.Wrapper):
+    """Trains on a reweighted sum of the env's reward terms (``info["reward_terms"]``): each
+    term times its weight (1 for a term not named). The env, its terms and its success are
+    unchanged; evaluation (``vtbench evaluate``) scores the env's own reward and success."""
+
+    def __init__(self, env: gym.Env, weights: dict[str, float]):
+        super().__init__(env)
+        self.weights = {k: float(v) for k, v in weights.items()}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        terms = info["reward_terms"]
+        reward = float(sum(self.weights.get(k, 1.0) * v for k, v in terms.items()))
+        return obs, reward, terminated, truncated, info
+
+
+def _make_env(env_id: str, env_kwargs: dict[str, Any], weights: dict[str, float] | None = None):
     def thunk():
         import vtbench  # noqa: F401  (registers the ids in the worker)
 
-        return _drop_timestamps(gym.make(env_id, **env_kwargs))
+        env = _drop_timestamps(gym.make(env_id, **env_kwargs))
+        return TermWeights(env, weights) if weights else env
 
     return thunk
 
@@ -116,10 +133,12 @@ def train(
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
     ppo: dict[str, Any] | None = None,
+    reward_weights: dict[str, float] | None = None,
 ) -> Path:
     """Trains one PPO policy; returns the path of its ``model.zip`` (see the module docstring).
 
-    ``ppo`` overrides entries of :data:`PPO_KWARGS` (recorded in the sidecar)."""
+    ``ppo`` overrides entries of :data:`PPO_KWARGS`; ``reward_weights`` trains on the env's
+    reward terms reweighted (:class:`TermWeights`); both are recorded in the sidecar."""
     ppo = {**PPO_KWARGS, **(ppo or {})}
     unknown = sorted(set(ppo) - set(PPO_KWARGS))
     if unknown:
@@ -132,7 +151,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = {**ENV_KWARGS, **(env_kwargs or {})}
     torch.set_num_threads(1)
-    thunks = [_make_env(env_id, env_kwargs) for _ in range(workers)]
+    thunks = [_make_env(env_id, env_kwargs, reward_weights) for _ in range(workers)]
     venv = SubprocVecEnv(thunks, start_method="forkserver") if workers > 1 else DummyVecEnv(thunks)
     venv = VecMonitor(venv, info_keywords=("is_success",))
     venv.seed(seed)
@@ -184,6 +203,7 @@ def train(
         "workers": workers,
         "train_seconds": round(seconds, 1),
         "ppo": ppo,
+        "reward_weights": dict(reward_weights or {}),
     }
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     return path
@@ -260,6 +280,13 @@ def add_commands(sub) -> None:
         help="an env kwarg (VALUE parsed as JSON if it can be), e.g. reward_mode=progress",
     )
     t.add_argument(
+        "--reward-weight",
+        action="append",
+        default=[],
+        metavar="TERM=W",
+        help="train on the reward terms reweighted, e.g. failure=0 (evaluation is unchanged)",
+    )
+    t.add_argument(
         "--ppo",
         action="append",
         default=[],
@@ -282,6 +309,7 @@ def cmd_train(args) -> int:
     try:
         env_kwargs = parse_key_values(args.env_kwarg, "--env-kwarg")
         ppo = parse_key_values(args.ppo, "--ppo")
+        weights = parse_key_values(args.reward_weight, "--reward-weight")
         unknown = sorted(set(ppo) - set(PPO_KWARGS))
         if unknown:
             raise ValueError(f"unknown PPO settings {unknown}; valid: {', '.join(PPO_KWARGS)}")
@@ -301,6 +329,7 @@ def cmd_train(args) -> int:
             env_kwargs=env_kwargs,
             progress=not args.no_progress,
             ppo=ppo,
+            reward_weights=weights,
         )
         print(f"wrote {path}")
     print(f"wrote {plot(out)}")

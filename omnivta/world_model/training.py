@@ -143,7 +143,7 @@ def train(
     recipe: WindowRecipe = WindowRecipe(),
     progress: bool = True,
 ) -> dict[str, Any]:
-    out = Path(out or DEFAULT_OUT)
+    out = Path(out or (f"{DEFAULT_OUT}_mse" if config.objective == "mse" else DEFAULT_OUT))
     if steps is not None:
         train_config = dataclasses.replace(train_config, steps=int(steps))
     torch.set_num_threads(train_config.threads)

@@ -3,6 +3,9 @@ the condition's action encodings."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -214,3 +217,32 @@ def test_the_deterministic_predictor_learns_an_echo_through_the_trainer_and_load
     loaded = load_component("world_model_mse", tmp_path / "model.pt")
     sample = {k: v[None] for k, v in val_set[0].items()}
     torch.testing.assert_close(loaded.predict(sample), trainer.ema.model.eval().predict(sample))
+
+
+COMMITTED = Path(__file__).resolve().parents[2] / "leaderboard" / "components"
+
+
+def test_the_committed_prediction_table_recomputes_on_its_slice():
+    """The committed table's held-out slice (one window per family, committed beside it),
+    re-predicted and re-scored from the committed checkpoints, matches within the stated
+    tolerance; the table names the checkpoints that made it."""
+    from vtbench.omnivta.world_model.table import CI_TOLERANCE, ci_scores
+
+    from vtbench.agents.checkpoint import load_model_checkpoint
+    from vtbench.learning.components import get_component
+
+    path = COMMITTED / "world_model.json"
+    assert path.exists(), "leaderboard/components/world_model.json is not committed"
+    doc = json.loads(path.read_text())
+    sha = load_model_checkpoint(get_component("world_model").checkpoint).sha256
+    assert doc["models"]["VTWM"].split("sha256 ")[1].startswith(sha[:12])
+    committed = doc["ci_slice"]["scores"]
+    got = ci_scores(COMMITTED)
+    assert set(got) == set(committed) and got
+    for family, methods in committed.items():
+        for method, steps in methods.items():
+            for step, scores in steps.items():
+                for metric in ("l2", "cos"):
+                    assert got[family][method][step][metric] == pytest.approx(
+                        scores[metric], abs=CI_TOLERANCE, nan_ok=True
+                    ), (family, method, step, metric)
