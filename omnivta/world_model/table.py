@@ -55,6 +55,7 @@ BATCH = 16
 CI_WINDOWS = 1  # per family: the held-out slice committed beside the table (``ci_slice``)
 CI_TOLERANCE = 1e-4  # absolute, on L2 (mm) and cosine: float sums differ across CPUs
 FULL = "full (2-D action, weighted, joint)"
+MORE_DDIM_STEPS = (8,)  # the VTWM also scored with more sampling steps (quality against latency)
 VARIANTS = {
     "action: 3-D absolute": ("runs/train/world_model-3d_abs", "--set model.action_encoding=3d_abs"),
     "action: 3-D relative": ("runs/train/world_model-3d_rel", "--set model.action_encoding=3d_rel"),
@@ -154,7 +155,8 @@ def score_family(methods: dict[str, Any], fw, vae) -> dict[str, dict]:
 
 def predictors(vae, models: dict[str, Any], history: int) -> dict[str, Any]:
     """The table's methods as functions of (batch, batch offset, lattice, last frame) -> fields
-    (B, pads, 24, rows, cols, 3)."""
+    (B, pads, 24, rows, cols, 3); ``models`` maps a name to (model, DDIM steps or None for the
+    model's own)."""
 
     def held(batch, b, lattice, last):
         frames = (batch["tactile"].shape[1] - history) * FRAMES_PER_STEP
@@ -170,15 +172,16 @@ def predictors(vae, models: dict[str, Any], history: int) -> dict[str, Any]:
     def true_future(batch, b, lattice, last):
         return _decode(vae, batch["tactile"][:, history:], lattice).numpy()
 
-    def learned(model):
+    def learned(model, steps):
         def run(batch, b, lattice, last):
             g = torch.Generator().manual_seed(b)
-            return _decode(vae, model.predict(batch, generator=g), lattice).numpy()
+            pred = model.predict(batch, generator=g, steps=steps)
+            return _decode(vae, pred, lattice).numpy()
 
         return run
 
     out = {"last frame held": held, "linear extrapolation": linear}
-    out.update({name: learned(m) for name, m in models.items()})
+    out.update({name: learned(*m) for name, m in models.items()})
     out["TactileVAE (true future)"] = true_future
     return out
 
@@ -196,6 +199,26 @@ def generation_panels(model, vae, fw: FieldWindows, family: str) -> dict[str, np
     for j in report_frames():
         out[f"{family} +{j + 1}: recorded"] = fw.truth[i, pad, j]
         out[f"{family} +{j + 1}: VTWM"] = pred[0, pad, j]
+    return out
+
+
+def prediction_latency(model, arrays: dict[str, np.ndarray], repeats: int = 20) -> dict:
+    """Milliseconds of one chunk's prediction (one window, tactile stream, one thread) at the
+    configured DDIM steps and :data:`MORE_DDIM_STEPS`: the fastest of ``repeats`` runs, the
+    estimate of the compute itself on a machine shared with other jobs (medians there vary by
+    half with the load)."""
+    import time
+
+    batch = {k: torch.from_numpy(v[:1]) for k, v in arrays.items() if k not in ("truth", "last")}
+    torch.set_num_threads(1)
+    out = {}
+    for steps in (model.cfg.diffusion.inference_steps, *MORE_DDIM_STEPS):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            model.predict(batch, steps=steps)
+            times.append(time.perf_counter() - t0)
+        out[str(steps)] = round(1000 * float(np.min(times)), 1)
     return out
 
 
@@ -222,10 +245,12 @@ def prediction_table(
     recipe = config_from_dict(WindowRecipe, ckpt.configs["windows"])
     encoded = encoders()
     vae = encoded[0]
-    models = {"VTWM": model}
+    models = {"VTWM": (model, None)}
     described = {"VTWM": _describe(Path(vtwm))}
+    for n in MORE_DDIM_STEPS:
+        models[f"VTWM, {n} DDIM steps"] = (model, n)
     if mse is not None:
-        models = {"deterministic (MSE)": load_model(mse), **models}
+        models = {"deterministic (MSE)": (load_model(mse), None), **models}
         described["deterministic (MSE)"] = _describe(Path(mse))
     if variants is None:
         variants = {
@@ -256,7 +281,7 @@ def prediction_table(
         if figure is not None and len(fw.indices):
             panels.update(generation_panels(model, vae, fw, family))
         for name, m in variant_models.items():
-            method = {name: predictors(vae, {name: m}, m.cfg.history)[name]}
+            method = {name: predictors(vae, {name: (m, None)}, m.cfg.history)[name]}
             got = score_family(method, by_cfg[m.cfg.action_encoding], vae)
             ablation.setdefault(name, {})[family] = got[name]
         ablation.setdefault(FULL, {})[family] = rows[family]["VTWM"]
@@ -265,11 +290,13 @@ def prediction_table(
 
         title = "recorded (left) and VTWM-predicted (right) fields, 8 / 16 / 24 frames ahead"
         draw_fields(panels, Path(figure), title, columns=2 * len(REPORT_STEPS))
-    learned = predictors(vae, models, model.cfg.history)
+    checked = {n: m for n, m in models.items() if m[1] is None}  # the configured models
+    learned = predictors(vae, checked, model.cfg.history)
     ci_scores = {
-        f: score_family({n: learned[n] for n in models}, SliceWindows(a), vae)
+        f: score_family({n: learned[n] for n in checked}, SliceWindows(a), vae)
         for f, a in ci.items()
     }
+    sample = next(iter(ci.values()), None)
     return {
         "ci_slice": {"windows": ci, "scores": ci_scores},
         "kind": "vtbench-component-table",
@@ -278,6 +305,7 @@ def prediction_table(
         "> 0.05 mm; at latent steps 2, 4, 6 (frames 8, 16, 24 ahead) and over all 24 predicted "
         "frames (avg), both pads",
         "held_out_windows": counts,
+        "latency_ms": prediction_latency(model, sample) if sample is not None else {},
         "models": described,
         "families": list(recipe.families),
         "rows": rows,
@@ -325,6 +353,10 @@ def table_markdown(doc: dict[str, Any]) -> str:
         "",
         "Models: " + "; ".join(f"{k}: {v}" for k, v in doc["models"].items()) + ".",
         "",
+        "Prediction of one chunk (one window, one thread, fastest of 20): "
+        + ", ".join(f"{v} ms at {k} DDIM steps" for k, v in doc["latency_ms"].items())
+        + " (budget 40 ms; measured while the table ran).",
+        "",
         "Held-out windows: " + ", ".join(f"{k} {v}" for k, v in doc["held_out_windows"].items()),
         "",
         "## World-model ablation",
@@ -352,11 +384,11 @@ def ci_scores(directory: str | Path = DEFAULT_DIR) -> dict[str, dict]:
         arrays = {k: z[k] for k in z.files}
     families = sorted({k.split("/")[0] for k in arrays})
     vae = encoders()[0]
-    models = {"VTWM": load_model(CHECKPOINT_DIR / "world_model.pt")}
+    models = {"VTWM": (load_model(CHECKPOINT_DIR / "world_model.pt"), None)}
     mse = CHECKPOINT_DIR / "world_model_mse.pt"
     if mse.exists():
-        models["deterministic (MSE)"] = load_model(mse)
-    learned = predictors(vae, models, models["VTWM"].cfg.history)
+        models["deterministic (MSE)"] = (load_model(mse), None)
+    learned = predictors(vae, models, models["VTWM"][0].cfg.history)
     out = {}
     for f in families:
         windows = SliceWindows(
