@@ -37,7 +37,7 @@ from vtbench.data.tactile_clips import TactileClips, demonstration_sources, prob
 from vtbench.eval.protocols import FAMILIES, SENSORS
 from vtbench.learning.config import OptimConfig
 from vtbench.learning.reconstruction import ReconstructionError
-from vtbench.learning.trainer import TrainConfig, Trainer
+from vtbench.learning.trainer import TrainConfig, Trainer, run_config
 
 DEFAULT_DATA = "runs/data/standard"
 DEFAULT_OUT = "runs/train/{model}"
@@ -131,12 +131,8 @@ def train(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Trains one ``model`` on ``recipe``'s clips; returns the trainer's summary."""
-    import dataclasses
-
     out = Path(out or DEFAULT_OUT.format(model=model))
-    if steps is not None:
-        train_config = dataclasses.replace(train_config, steps=int(steps))
-    torch.set_num_threads(train_config.threads)
+    train_config = run_config(train_config, steps)
     train_set = build_clips(recipe, data_root, held_out=False)
     val_set = build_clips(recipe, data_root, held_out=True)
     torch.manual_seed(train_config.seed)  # the initial weights

@@ -25,7 +25,7 @@ from vtbench.data import episode_file
 from vtbench.data.torch_dataset import dataset_files
 from vtbench.eval.protocols import FAMILIES
 from vtbench.learning.config import OptimConfig
-from vtbench.learning.trainer import HeldOutMetric, TrainConfig, Trainer
+from vtbench.learning.trainer import HeldOutMetric, TrainConfig, Trainer, run_config
 
 DEFAULT_DATA = "runs/data/standard"
 DEFAULT_OUT = "runs/train/visual_ae"
@@ -146,12 +146,8 @@ def train(
     recipe: FrameRecipe = FrameRecipe(),
     progress: bool = True,
 ) -> dict[str, Any]:
-    import dataclasses
-
     out = Path(out or DEFAULT_OUT)
-    if steps is not None:
-        train_config = dataclasses.replace(train_config, steps=int(steps))
-    torch.set_num_threads(train_config.threads)
+    train_config = run_config(train_config, steps)
     train_set = build_frames(recipe, data or DEFAULT_DATA, held_out=False)
     val_set = build_frames(recipe, data or DEFAULT_DATA, held_out=True)
     torch.manual_seed(train_config.seed)

@@ -31,11 +31,11 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from vtbench.data import episode_file
+from vtbench.data.tactile_clips import PAD_KEYS
 from vtbench.data.torch_dataset import dataset_files
 from vtbench.eval.protocols import FAMILIES
 from vtbench.sim.camera import CameraMount, PinholeCamera, camera_mount, rotation_from_columns
 
-PAD_KEYS = ("tactile_left", "tactile_right")
 IMAGE_KEY = "rgb_wrist"
 FRAMES_PER_STEP = 4  # the TactileVAE's temporal compression
 CACHE_DIR = Path("runs/cache/world_model")
@@ -73,10 +73,9 @@ class EpisodeLatents:
 def weight_maps(fields: torch.Tensor, size: tuple[int, int]):
     """The dynamic and amplitude maps (pads, K, h, w) of raw fields (pads, 4K, rows, cols, 3) mm
     (see the module docstring)."""
-    x = fields
-    amp = x.norm(dim=-1).clamp(0.0, 1.0)
+    amp = fields.norm(dim=-1).clamp(0.0, 1.0)
     step = torch.zeros_like(amp)
-    step[:, :-1] = (x[:, 1:] - x[:, :-1]).norm(dim=-1).clamp(0.0, 1.0)
+    step[:, :-1] = (fields[:, 1:] - fields[:, :-1]).norm(dim=-1).clamp(0.0, 1.0)
     pads, t = amp.shape[:2]
     k = t // FRAMES_PER_STEP
 

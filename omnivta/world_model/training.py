@@ -13,7 +13,6 @@ episodes of each family. The run is the shared trainer's (seeded, resumable, EMA
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,7 @@ from vtbench.omnivta.world_model.modeling import WorldModel
 
 from vtbench.agents.checkpoint import TrainingContext
 from vtbench.learning.config import OptimConfig
-from vtbench.learning.trainer import HeldOutMetric, TrainConfig, Trainer, collate
+from vtbench.learning.trainer import HeldOutMetric, TrainConfig, Trainer, collate, run_config
 
 DEFAULT_DATA = "runs/data/standard"
 DEFAULT_OUT = "runs/train/world_model"
@@ -144,9 +143,7 @@ def train(
     progress: bool = True,
 ) -> dict[str, Any]:
     out = Path(out or (f"{DEFAULT_OUT}_mse" if config.objective == "mse" else DEFAULT_OUT))
-    if steps is not None:
-        train_config = dataclasses.replace(train_config, steps=int(steps))
-    torch.set_num_threads(train_config.threads)
+    train_config = run_config(train_config, steps)
     encoded = encoders()
     root = data or DEFAULT_DATA
     train_set = build_windows(recipe, config, root, held_out=False, encoded=encoded)

@@ -71,6 +71,15 @@ class TrainConfig:
     ema: EMAConfig = EMAConfig()
 
 
+def run_config(config: TrainConfig, steps: int | None = None) -> TrainConfig:
+    """``config`` with ``steps`` when given (a ``--steps`` override), and torch set to its
+    threads now, so that the data a run prepares before training is built on them too."""
+    if steps is not None:
+        config = dataclasses.replace(config, steps=int(steps))
+    torch.set_num_threads(config.threads)
+    return config
+
+
 def step_generator(seed: int, step: int) -> torch.Generator:
     """The torch generator of optimisation step ``step`` (noise, diffusion steps, crops)."""
     return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(step))
