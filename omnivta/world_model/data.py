@@ -113,21 +113,32 @@ def file_sha(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
-def _cache_path(family: str, split: str, key: dict) -> Path:
+def _cache_path(family: str, split: str | None, key: dict) -> Path:
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return CACHE_DIR / f"{family}-{split}-{digest}.npz"
+    return CACHE_DIR / f"{family}-{split or 'all'}-{digest}.npz"
+
+
+def _dataset_identity(root: Path) -> str:
+    """The sha256 of a built set's manifest (its exact files), else the folder itself: two sets
+    holding the same relative file names must not share cached latents."""
+    from vtbench.data.build import MANIFEST_NAME
+    from vtbench.data.episode_file import sha256_file
+
+    manifest = root / MANIFEST_NAME
+    return sha256_file(manifest) if manifest.exists() else str(root.resolve())
 
 
 def family_latents(
     data_root: str | Path,
     family: str,
-    split: str,
+    split: str | None,
     vae,
     visual_ae,
     encoders_key: dict,
     limit: int | None = None,
 ) -> list[EpisodeLatents]:
-    """Every episode of ``split`` of one standard set, encoded (read from the cache if there)."""
+    """Every episode of ``split`` (None: all) of one family's set, encoded (read from the cache
+    if there)."""
     root = Path(data_root) / family
     if not (root / "dataset.json").exists():
         raise FileNotFoundError(
@@ -135,7 +146,11 @@ def family_latents(
             f"vtbench data build --families {family}"
         )
     files = dataset_files(root, split)[:limit]
-    key = {**encoders_key, "files": [p.relative_to(root).as_posix() for p in files]}
+    key = {
+        **encoders_key,
+        "data": _dataset_identity(root),
+        "files": [p.relative_to(root).as_posix() for p in files],
+    }
     cache = _cache_path(family, split, key)
     if cache.exists():
         return _read_cache(cache, family)

@@ -22,7 +22,12 @@ Methods:
   of these latents meets.
 
 The ablation (the paper's world-model ablation) scores variants trained with ``--set`` into run
-directories (:data:`VARIANTS`) beside the full model, averaged over the families.
+directories (:data:`VARIANTS`) beside the full model, per family, over all 24 predicted frames:
+on the held-out episodes of the standard sets (*seen positions*: the same placement
+distribution as training), and the action encodings also on *unseen positions*, as the paper
+compares them: every episode of the ``unseen_positions`` set (:data:`UNSEEN_DATA`, built by
+``vtbench data build --recipe unseen_positions``: the four families whose object stands on a
+support, raised 4 cm where training drew 0-2 cm, with new horizontal placements).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from vtbench.learning.reconstruction import FieldScores
 from vtbench.learning.trainer import collate
 
 DEFAULT_DIR = "leaderboard/components"
+UNSEEN_DATA = "runs/data/unseen_positions"
 NAME = "world_model"
 BATCH = 16
 CI_WINDOWS = 1  # per family: the held-out slice committed beside the table (``ci_slice``)
@@ -235,9 +241,11 @@ def prediction_table(
     data_root: str | Path = DEFAULT_DATA,
     variants: dict[str, str | Path] | None = None,
     figure: str | Path | None = None,
+    unseen_root: str | Path | None = UNSEEN_DATA,
 ) -> dict[str, Any]:
     """The table's JSON form (see the module docstring); with ``figure``, also the generation
-    figure there (:func:`generation_panels`)."""
+    figure there (:func:`generation_panels`); without an ``unseen_root`` set on disk, the
+    unseen-position rows are listed as not measured, with the command that builds the set."""
     from vtbench.agents.checkpoint import load_model_checkpoint
 
     model = load_model(vtwm)
@@ -285,6 +293,11 @@ def prediction_table(
             got = score_family(method, by_cfg[m.cfg.action_encoding], vae)
             ablation.setdefault(name, {})[family] = got[name]
         ablation.setdefault(FULL, {})[family] = rows[family]["VTWM"]
+    encodings = {FULL: model}
+    for name, m in variant_models.items():
+        if m.cfg.action_encoding not in {e.cfg.action_encoding for e in encodings.values()}:
+            encodings[name] = m
+    unseen, unseen_counts = unseen_positions(encodings, recipe, unseen_root, encoded)
     if figure is not None:
         from vtbench.sensors.cli import draw_fields
 
@@ -317,8 +330,41 @@ def prediction_table(
                 if n not in variants
             },
             "rows": ablation,
+            "unseen_positions": {
+                "data": str(unseen_root) if unseen_counts else None,
+                "build": "vtbench data build --recipe unseen_positions",
+                "windows": unseen_counts,
+                "rows": unseen,
+            },
         },
     }
+
+
+def unseen_positions(
+    encodings: dict[str, Any], recipe: WindowRecipe, root: str | Path | None, encoded
+) -> tuple[dict[str, dict], dict[str, int]]:
+    """Per model (one per action encoding) and family of the unseen-position set at ``root``,
+    the scores over all predicted frames, with the last frame held for reference; the window
+    counts per family. Empty if the set is not there."""
+    rows: dict[str, dict] = {}
+    counts: dict[str, int] = {}
+    if root is None:
+        return rows, counts
+    vae = encoded[0]
+    for family in recipe.families:
+        if not (Path(root) / family / "dataset.json").exists():
+            continue
+        one = WindowRecipe(**{**vars(recipe), "families": (family,)})
+        for i, (name, m) in enumerate(encodings.items()):
+            windows = build_windows(one, m.cfg, root, True, encoded, held_out_split=None)
+            fw = FieldWindows(windows, root, family)
+            methods = predictors(vae, {name: (m, None)}, m.cfg.history)
+            keep = [name] if i else ["last frame held", name]
+            got = score_family({n: methods[n] for n in keep}, fw, vae)
+            for n in keep:
+                rows.setdefault(n, {})[family] = got[n]["avg"]
+            counts[family] = len(fw.indices)
+    return rows, counts
 
 
 def _cells(r: dict) -> list[str]:
@@ -361,13 +407,36 @@ def table_markdown(doc: dict[str, Any]) -> str:
         "",
         "## World-model ablation",
         "",
-        "L2 / cosine over all 24 predicted frames, per family.",
+        "### Seen positions",
+        "",
+        "The held-out episodes above (placements drawn like the training sets'); L2 / cosine "
+        "over all 24 predicted frames, per family.",
         "",
         markdown_table(ab_header, ab_body),
         "",
     ]
     for name, command in ab["not_trained"].items():
         lines.append(f"- {name}: not trained yet (`{command}`)")
+    unseen = ab.get("unseen_positions", {})
+    lines += ["", "### Action encoding on unseen positions", ""]
+    if unseen.get("rows"):
+        fams = list(unseen["windows"])
+        body = [
+            [name]
+            + [f"{per[f]['l2']:.3f} / {per[f]['cos']:.3f}" if f in per else "-" for f in fams]
+            for name, per in unseen["rows"].items()
+        ]
+        lines += [
+            f"Every episode of `{unseen['data']}` (built by `{unseen['build']}`: the support "
+            "raised 4 cm, where the training sets drew 0-2 cm, and new horizontal placements); "
+            "L2 / cosine over all 24 predicted frames. Windows: "
+            + ", ".join(f"{k} {v}" for k, v in unseen["windows"].items())
+            + ".",
+            "",
+            markdown_table(["action encoding"] + [f"{f} avg" for f in fams], body),
+        ]
+    else:
+        lines.append(f"Not measured: the set is not built (`{unseen.get('build')}`).")
     return "\n".join(lines) + "\n"
 
 

@@ -92,12 +92,20 @@ def encoders(vae_checkpoint=None, visual_checkpoint=None):
 
 
 def build_windows(
-    recipe: WindowRecipe, cfg: WorldModelConfig, data_root, held_out: bool, encoded=None
+    recipe: WindowRecipe,
+    cfg: WorldModelConfig,
+    data_root,
+    held_out: bool,
+    encoded=None,
+    held_out_split: str | None = "test",
 ) -> LatentWindows:
+    """Training windows (the train split), or held-out ones: the first
+    ``recipe.held_out_episodes`` of ``held_out_split`` (None: every episode of a set collected
+    for measurement only, such as the unseen-position set)."""
     vae, vis, key = encoded or encoders()
     episodes = []
     for family in recipe.families:
-        split, limit = ("test", recipe.held_out_episodes) if held_out else ("train", None)
+        split, limit = (held_out_split, recipe.held_out_episodes) if held_out else ("train", None)
         episodes += family_latents(data_root, family, split, vae, vis, key, limit)
     cameras = {e: wrist_camera(e) for e in EMBODIMENTS} if cfg.action_encoding == "2d" else {}
     stride = recipe.held_out_stride if held_out else recipe.stride

@@ -246,3 +246,19 @@ def test_the_committed_prediction_table_recomputes_on_its_slice():
                     assert got[family][method][step][metric] == pytest.approx(
                         scores[metric], abs=CI_TOLERANCE, nan_ok=True
                     ), (family, method, step, metric)
+
+
+def test_cached_latents_are_keyed_by_the_set_not_only_by_file_names(tmp_path):
+    """The unseen-position set holds the same relative file names as the standard sets; its
+    latents must not be read from their cache (a different manifest is a different set)."""
+    from vtbench.omnivta.world_model.data import _dataset_identity
+
+    a, b, c = (tmp_path / n for n in "abc")
+    for root, text in ((a, "one"), (b, "two"), (c, "one")):
+        root.mkdir()
+        (root / "manifest.json").write_text(text)
+    assert _dataset_identity(a) != _dataset_identity(b)
+    assert _dataset_identity(a) == _dataset_identity(c)
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    assert _dataset_identity(bare) not in (_dataset_identity(a), _dataset_identity(b))
