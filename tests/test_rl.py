@@ -88,3 +88,146 @@ def test_term_weights_retrain_on_reweighted_terms_and_leave_the_env_alone():
         assert reward == pytest.approx(expected)
         assert info["reward_terms"] is terms and "reach" in terms
     wrapped.close()
+
+
+def test_expert_demonstrations_are_the_policy_view_of_expert_episodes():
+    """Observations carry the PPO env's keys at every control step, the returns are the
+    discounted returns-to-go of the training reward (reweighted terms included)."""
+    kwargs = {**rl.ENV_KWARGS, "max_episode_steps": 30}
+    demos = rl.expert_demonstrations("VT-Probe-v0", kwargs, 2, 0.9)
+    n = len(demos.actions)
+    assert n == 60 and demos.episodes == 2
+    assert set(demos.obs) == {"proprio", "privileged", "tactile_left", "tactile_right"}
+    assert all(len(v) == n for v in demos.obs.values())
+    assert np.all(np.abs(demos.actions) <= 1.0)
+    # G_t - gamma G_{t+1} is the step's reward: while the expert approaches, the reach term's
+    rewards = demos.returns[:29] - 0.9 * demos.returns[1:30]
+    assert np.all(np.abs(rewards) < 0.1) and rewards.sum() > 0.1
+    unreached = rl.expert_demonstrations("VT-Probe-v0", kwargs, 2, 0.9, {"reach": 0.0})
+    assert np.array_equal(unreached.actions, demos.actions)
+    assert np.all(np.abs(unreached.returns) < 1e-6)
+
+
+def test_behaviour_cloning_fits_the_expert_and_its_spread(tmp_path):
+    """The cloned policy's deterministic action is closer to the expert's than PPO's initial one
+    (the test fails if the fit is removed); its standard deviation is the fit's residual, or
+    PPO's setting when that is asked for."""
+    import torch
+
+    kwargs = {**rl.ENV_KWARGS, "max_episode_steps": 30}
+    demos = rl.expert_demonstrations("VT-Probe-v0", kwargs, 2, 0.99)
+    settings = {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "learning_rate": 0.0}
+    scratch = rl.train(
+        "VT-Probe-v0", 0, 64, tmp_path / "scratch", 1, kwargs, progress=False, ppo=settings
+    )
+    cloned = rl.train(
+        "VT-Probe-v0",
+        0,
+        64,
+        tmp_path / "cloned",
+        1,
+        kwargs,
+        progress=False,
+        ppo={**settings, "log_std_init": -1.5},
+        bc={"episodes": 2, "epochs": 40, "fit_std": False},
+    )
+    fitted = rl.train(
+        "VT-Probe-v0",
+        0,
+        64,
+        tmp_path / "fitted",
+        1,
+        kwargs,
+        progress=False,
+        ppo=settings,
+        bc={"episodes": 2, "epochs": 40, "min_std": 0.02},
+    )
+    from stable_baselines3 import PPO
+
+    def action_error(path):
+        model = PPO.load(str(path), device="cpu")
+        obs = {k: v for k, v in demos.obs.items()}
+        actions, _ = model.predict(obs, deterministic=True)
+        return float(np.mean((actions - demos.actions) ** 2)), model
+
+    before, _ = action_error(scratch)
+    after, model = action_error(cloned)
+    assert after < 0.25 * before
+    assert torch.allclose(model.policy.log_std, torch.full((7,), -1.5))
+    meta = json.loads(cloned.with_suffix(".json").read_text())["bc"]
+    assert meta["episodes"] == 2 and meta["expert_steps"] == 60 and meta["action_mse"] < before
+    _, model = action_error(fitted)
+    residual = json.loads(fitted.with_suffix(".json").read_text())["bc"]["residual_rms"]
+    expected = np.log(np.maximum(residual, 0.02))
+    assert np.allclose(model.policy.log_std.detach().numpy(), expected, atol=1e-6)
+    assert min(residual) < 0.02 < max(residual)  # both branches of the floor
+    with pytest.raises(ValueError, match=r"unknown behaviour-cloning settings.*episodes"):
+        rl.train("VT-Probe-v0", 0, 64, tmp_path / "x", 1, progress=False, bc={"demos": 2})
+
+
+def test_running_state_statistics_merge_rollouts_and_apply_at_the_next_one():
+    """The extractor's standardisation after two rollouts is the mean and spread of both
+    together (spread floored), applied only when the next rollout starts."""
+    from types import SimpleNamespace
+
+    import torch
+
+    rng = np.random.default_rng(0)
+    extractor = SimpleNamespace(
+        vector_keys=["proprio", "privileged"],
+        vector_mean=torch.zeros(3),
+        vector_std=torch.ones(3),
+    )
+    buffer = SimpleNamespace()
+    callback = rl.RunningVectorStats()
+    callback.model = SimpleNamespace(
+        rollout_buffer=buffer, policy=SimpleNamespace(features_extractor=extractor)
+    )
+    rollouts = []
+    for scale in (1.0, 3.0):
+        proprio = rng.normal(2.0, scale, (16, 2, 2))  # (steps, envs, dims)
+        privileged = np.full((16, 2, 1), 0.5) + rng.normal(0, 1e-4, (16, 2, 1))
+        buffer.observations = {"proprio": proprio, "privileged": privileged}
+        callback.on_rollout_end()
+        rollouts.append(np.concatenate([proprio, privileged], 2).reshape(-1, 3))
+        assert torch.equal(extractor.vector_std, torch.ones(3))  # not applied yet
+    callback.on_rollout_start()
+    both = np.concatenate(rollouts)
+    assert np.allclose(extractor.vector_mean.numpy(), both.mean(0), atol=1e-6)
+    expected = np.maximum(both.std(0, ddof=1), rl.MIN_VECTOR_STD)
+    assert np.allclose(extractor.vector_std.numpy(), expected, atol=1e-6)
+    assert extractor.vector_std[2] == pytest.approx(rl.MIN_VECTOR_STD)
+
+
+def test_a_run_continues_from_its_last_save_and_refuses_other_settings(tmp_path):
+    """Asking a saved run for more steps continues the same policy (its counter, its curve,
+    its state standardisation); a cut-off run resumes from the last periodic save, its curve
+    trimmed to it; other settings are refused, naming what differs."""
+    import torch
+    from stable_baselines3 import PPO
+
+    kwargs = {"max_episode_steps": 30}
+    small = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    out = tmp_path / "seed0"
+    path = rl.train("VT-Probe-v0", 0, 128, out, 1, kwargs, progress=False, ppo=small)
+    first = json.loads(path.with_suffix(".json").read_text())
+    assert first["steps"] == 128 and first["state_stats"]["count"] == 128
+    before = PPO.load(str(path), device="cpu").policy.state_dict()
+    rl.train("VT-Probe-v0", 0, 256, out, 1, kwargs, progress=False, ppo=small)
+    second = json.loads(path.with_suffix(".json").read_text())
+    assert second["steps"] == 256 and second["state_stats"]["count"] == 256
+    assert second["train_seconds"] > first["train_seconds"]
+    after = PPO.load(str(path), device="cpu").policy.state_dict()
+    assert not torch.equal(before["action_net.weight"], after["action_net.weight"])
+    curve = rl.read_curve(out / "curve.csv")
+    assert (np.diff(curve[:, 0]) >= 0).all() and curve[-1, 0] > 128
+    # a save at 128 steps, then "cut off": the curve holds later rows the resumed run retrains
+    rows = np.vstack([curve[curve[:, 0] <= 128], [[200.0, 1.0, 0.0]]])
+    rl._write_curve(out / "curve.csv", rows)
+    meta = {**second, "steps": 128}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    rl.train("VT-Probe-v0", 0, 192, out, 1, kwargs, progress=False, ppo=small, save_every=64)
+    resumed = rl.read_curve(out / "curve.csv")
+    assert [200.0, 1.0, 0.0] not in resumed.tolist() and (np.diff(resumed[:, 0]) >= 0).all()
+    with pytest.raises(ValueError, match=r"other ppo .*choose another --out"):
+        rl.train("VT-Probe-v0", 0, 512, out, 1, kwargs, progress=False, ppo={"n_steps": 128})

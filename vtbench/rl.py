@@ -16,7 +16,10 @@ benchmark is sized for; the staged potential-based reward (:mod:`vtbench.core.re
 a signal from the first motion. Why SB3's own ``SubprocVecEnv`` (forkserver) rather than
 ``gymnasium.make_vec``: SB3 learns from its VecEnv API; the workers build the same registered
 envs. The feature extractor (:class:`TactileExtractor`) is a small convolution per pad over the
-marker lattice beside an MLP over the proprioception and privileged state.
+marker lattice beside an MLP over the proprioception and privileged state, standardised by
+running statistics kept in the policy (:class:`RunningVectorStats`). ``--bc episodes=N`` first
+clones the task's scripted expert (:func:`expert_demonstrations`, :func:`behaviour_clone`). A
+run saves its policy every :data:`SAVE_EVERY` env steps and continues from there when re-run.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import csv
 import json
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +51,28 @@ PPO_KWARGS: dict[str, Any] = {
     "ent_coef": 0.0,
     "log_std_init": 0.0,  # the policy's initial log standard deviation (SB3's default)
     "open_gripper": False,  # start the policy's mean gripper command at fully open (+1)
+    # Standardise the state vector by its running mean and spread over the rollouts so far
+    # (:class:`RunningVectorStats`, as SB3's VecNormalize does for observations, but saved in
+    # the policy). A cloned policy keeps the identity: cloning on standardised states did worse
+    # closed-loop (0 of 30 probe episodes against 7 of 30; see the README).
+    "normalize_state": True,
+}
+# Behaviour cloning before PPO (``--bc episodes=40``): the policy's mean and value head are first
+# fitted to the task expert's demonstrations, then PPO fine-tunes them (see :func:`behaviour_clone`).
+BC_KWARGS: dict[str, Any] = {
+    "episodes": 0,  # expert episodes to clone; 0: PPO from scratch
+    "epochs": 30,
+    "batch_size": 256,
+    "learning_rate": 1e-3,
+    # After cloning, each action entry's standard deviation is the fit's RMS residual on the
+    # demonstrations (the Gaussian's maximum-likelihood scale), floored at min_std: exploration
+    # as wide as the expert's own variability. False keeps PPO's log_std_init.
+    "fit_std": True,
+    "min_std": 0.01,
 }
 POLICY_KEYS = ("log_std_init",)  # entries of PPO_KWARGS that go to the policy, not to PPO
-SETUP_KEYS = ("open_gripper",)  # entries applied to the built model
+SETUP_KEYS = ("open_gripper", "normalize_state")  # entries applied to the built model
+MIN_VECTOR_STD = 0.01  # floor of the state standardisation's spread (1 cm for positions)
 GRIPPER = 6  # the action's gripper entry (absolute width target: -1 closed, +1 open)
 
 
@@ -61,7 +84,13 @@ def _extractor_base():
 
 class TactileExtractor(_extractor_base()):
     """Per pad: two strided 3x3 convolutions over the (rows, cols, 3) marker field (mm) and a
-    linear layer; proprioception and privileged state through an MLP; concatenated."""
+    linear layer; proprioception and privileged state through an MLP; concatenated.
+
+    The state vector is standardised by buffers saved with the policy (identity until
+    :class:`RunningVectorStats` sets them): positions in metres vary by
+    centimetres, and an MLP fed inputs of 0.01 learns their influence on the action slowly (PPO
+    on VT-Probe-v0 without it: mean return 0.66 after 200k steps, never lifting; with it 1.46
+    after 150k, first lifts; see the README)."""
 
     def __init__(self, observation_space: gym.spaces.Dict, pad_dim: int = 32, state_dim: int = 64):
         spaces = observation_space.spaces
@@ -86,10 +115,15 @@ class TactileExtractor(_extractor_base()):
         self.state_net = nn.Sequential(
             nn.Linear(vector, state_dim), nn.ReLU(), nn.Linear(state_dim, state_dim), nn.ReLU()
         )
+        self.register_buffer("vector_mean", torch.zeros(vector))
+        self.register_buffer("vector_std", torch.ones(vector))
+
+    def vector(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.cat([obs[k].flatten(1) for k in self.vector_keys], dim=1)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.pad_nets[k](obs[k].permute(0, 3, 1, 2)) for k in self.pads]
-        vector = torch.cat([obs[k].flatten(1) for k in self.vector_keys], dim=1)
+        vector = (self.vector(obs) - self.vector_mean) / self.vector_std
         return torch.cat([*parts, self.state_net(vector)], dim=1)
 
 
@@ -114,6 +148,62 @@ class TermWeights(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+def _callback_base():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    return BaseCallback
+
+
+class RunningVectorStats(_callback_base()):
+    """Keeps the extractor's state standardisation at the running mean and spread of every
+    rollout's state vectors. A rollout's statistics are merged when it ends and applied when the
+    next one starts, so each update trains on the inputs its rollout was collected with."""
+
+    def __init__(self):
+        super().__init__()
+        self.count, self.mean, self.m2 = 0, None, None
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        obs = self.model.rollout_buffer.observations
+        keys = self.model.policy.features_extractor.vector_keys
+        v = np.concatenate([obs[k].reshape(-1, int(np.prod(obs[k].shape[2:]))) for k in keys], 1)
+        n, mean = len(v), v.mean(0)
+        m2 = ((v - mean) ** 2).sum(0)
+        if self.count == 0:
+            self.count, self.mean, self.m2 = n, mean, m2
+            return
+        total = self.count + n
+        delta = mean - self.mean
+        self.m2 = self.m2 + m2 + delta**2 * self.count * n / total
+        self.mean = self.mean + delta * n / total
+        self.count = total
+
+    def moments(self) -> dict[str, Any] | None:
+        """The running moments, for a resumed run (:meth:`restore`)."""
+        if self.count == 0:
+            return None
+        return {"count": self.count, "mean": self.mean.tolist(), "m2": self.m2.tolist()}
+
+    def restore(self, moments: dict[str, Any] | None) -> None:
+        if moments:
+            self.count = int(moments["count"])
+            self.mean, self.m2 = np.array(moments["mean"]), np.array(moments["m2"])
+
+    def _on_rollout_start(self) -> None:
+        if self.count < 2:
+            return
+        extractor = self.model.policy.features_extractor
+        std = np.sqrt(self.m2 / (self.count - 1))
+        with torch.no_grad():
+            extractor.vector_mean.copy_(torch.as_tensor(self.mean, dtype=torch.float32))
+            extractor.vector_std.copy_(
+                torch.as_tensor(std, dtype=torch.float32).clamp_min(MIN_VECTOR_STD)
+            )
+
+
 def _make_env(env_id: str, env_kwargs: dict[str, Any], weights: dict[str, float] | None = None):
     def thunk():
         import vtbench  # noqa: F401  (registers the ids in the worker)
@@ -122,6 +212,115 @@ def _make_env(env_id: str, env_kwargs: dict[str, Any], weights: dict[str, float]
         return TermWeights(env, weights) if weights else env
 
     return thunk
+
+
+@dataclass
+class Demonstrations:
+    """The expert's control steps as the policy sees them: observations (the PPO env's keys),
+    actions, and the discounted return-to-go of the training reward (the value head's target)."""
+
+    obs: dict[str, np.ndarray]
+    actions: np.ndarray
+    returns: np.ndarray
+    episodes: int
+    successes: int
+
+
+def expert_demonstrations(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    gamma: float,
+    weights: dict[str, float] | None = None,
+) -> Demonstrations:
+    """Runs the task's scripted expert for ``episodes`` episodes on collection seeds (outside
+    every protocol's) through the dataset collector, and returns its steps for cloning.
+
+    The env is the training env (same kwargs, and ``weights`` applied), so the returns are those
+    of the reward PPO will see; observations are read back from the recorded streams."""
+    from vtbench.data.collect import check_collection_seeds, collection_seed, run_expert_episode
+
+    env = gym.make(env_id, **env_kwargs)
+    env = TermWeights(env, weights) if weights else env
+    keys = [k for k in env.observation_space.spaces if k != "timestamps"]
+    seeds = [collection_seed(env_id, "rl-demonstration", "", i, 0) for i in range(episodes)]
+    check_collection_seeds(seeds)
+    obs: dict[str, list] = {k: [] for k in keys}
+    actions, returns, successes = [], [], 0
+    for seed in seeds:
+        ep = run_expert_episode(env, seed, [], {})
+        steps = np.arange(ep.attrs["n_steps"])
+        for k in keys:
+            obs[k].append(ep.streams[k].at(steps))
+        actions.append(ep.streams["action"].data)
+        rewards = ep.streams["reward"].data.astype(np.float64)
+        to_go = np.zeros(len(rewards))
+        running = 0.0
+        for t in range(len(rewards) - 1, -1, -1):
+            running = rewards[t] + gamma * running
+            to_go[t] = running
+        returns.append(to_go)
+        successes += int(ep.attrs["outcome"]["success"])
+    env.close()
+    return Demonstrations(
+        obs={k: np.concatenate(v).astype(np.float32) for k, v in obs.items()},
+        actions=np.concatenate(actions).astype(np.float32),
+        returns=np.concatenate(returns).astype(np.float32),
+        episodes=episodes,
+        successes=successes,
+    )
+
+
+def behaviour_clone(
+    policy, demos: Demonstrations, epochs: int, batch_size: int, learning_rate: float, seed: int
+) -> dict[str, Any]:
+    """Fits the PPO policy's action mean to the expert's actions and its value head to their
+    returns (MSE each, one Adam over the shared network); the log standard deviation is left at
+    its initial value (:func:`train` may then set it from ``residual_rms``).
+
+    Fine-tuning a cloned actor beside an untrained critic is known to undo the cloning in PPO's
+    first updates (the advantages are noise); fitting the critic to the expert's returns first is
+    the cheap guard. Returns the last epoch's mean losses and the fitted policy's RMS residual
+    per action entry."""
+    obs = {k: torch.as_tensor(v) for k, v in demos.obs.items()}
+    actions = torch.as_tensor(demos.actions)
+    returns = torch.as_tensor(demos.returns)
+    params = [p for n, p in policy.named_parameters() if n != "log_std"]
+    optimizer = torch.optim.Adam(params, lr=learning_rate)
+    generator = torch.Generator().manual_seed(int(seed))
+    n = len(actions)
+    policy.set_training_mode(True)
+    for _ in range(int(epochs)):
+        order = torch.randperm(n, generator=generator)
+        totals = {"action_mse": 0.0, "value_mse": 0.0}
+        for start in range(0, n, int(batch_size)):
+            idx = order[start : start + int(batch_size)]
+            latent_pi, latent_vf = policy.mlp_extractor(
+                policy.extract_features({k: v[idx] for k, v in obs.items()})
+            )
+            action_mse = torch.mean((policy.action_net(latent_pi) - actions[idx]) ** 2)
+            value_mse = torch.mean((policy.value_net(latent_vf).squeeze(1) - returns[idx]) ** 2)
+            optimizer.zero_grad()
+            (action_mse + value_mse).backward()
+            optimizer.step()
+            totals["action_mse"] += action_mse.item() * len(idx) / n
+            totals["value_mse"] += value_mse.item() * len(idx) / n
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        squared = torch.zeros(actions.shape[1])
+        for start in range(0, n, int(batch_size)):
+            sl = slice(start, start + int(batch_size))
+            latent_pi, _ = policy.mlp_extractor(
+                policy.extract_features({k: v[sl] for k, v in obs.items()})
+            )
+            squared += ((policy.action_net(latent_pi) - actions[sl]) ** 2).sum(0)
+    out: dict[str, Any] = {k: round(v, 6) for k, v in totals.items()}
+    out["residual_rms"] = [round(float(v), 6) for v in torch.sqrt(squared / n)]
+    return out
+
+
+SAVE_EVERY = 50_000  # env steps between the checkpoints a cut-off run resumes from
+RESUMED_SETTINGS = ("algo", "env_id", "env_kwargs", "seed", "ppo", "reward_weights")
 
 
 def train(
@@ -134,33 +333,76 @@ def train(
     progress: bool = True,
     ppo: dict[str, Any] | None = None,
     reward_weights: dict[str, float] | None = None,
+    bc: dict[str, Any] | None = None,
+    save_every: int = SAVE_EVERY,
 ) -> Path:
     """Trains one PPO policy; returns the path of its ``model.zip`` (see the module docstring).
 
     ``ppo`` overrides entries of :data:`PPO_KWARGS`; ``reward_weights`` trains on the env's
-    reward terms reweighted (:class:`TermWeights`); both are recorded in the sidecar."""
-    ppo = {**PPO_KWARGS, **(ppo or {})}
-    unknown = sorted(set(ppo) - set(PPO_KWARGS))
-    if unknown:
-        raise ValueError(f"unknown PPO settings {unknown}; valid: {', '.join(PPO_KWARGS)}")
+    reward terms reweighted (:class:`TermWeights`); ``bc`` entries of :data:`BC_KWARGS` clone
+    the expert first (:func:`behaviour_clone`); all are recorded in the sidecar.
+
+    Resumable: ``model.zip`` and its sidecar are saved every ``save_every`` env steps; a call
+    whose ``out`` holds a policy trained with the same settings for fewer than ``steps``
+    continues it (the curve appended, the state standardisation's moments restored) and one
+    with other settings is refused."""
+    ppo = checked_settings(ppo, PPO_KWARGS, "PPO")
+    bc = checked_settings(bc, BC_KWARGS, "behaviour-cloning")
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    path = out / "model.zip"
     env_kwargs = {**ENV_KWARGS, **(env_kwargs or {})}
+    meta: dict[str, Any] = json.loads(
+        json.dumps(
+            {
+                "algo": "PPO",
+                "env_id": env_id,
+                "env_kwargs": env_kwargs,
+                "seed": seed,
+                "ppo": ppo,
+                "reward_weights": dict(reward_weights or {}),
+            }
+        )
+    )
+    previous = _previous_run(path, meta, bc)
     torch.set_num_threads(1)
     thunks = [_make_env(env_id, env_kwargs, reward_weights) for _ in range(workers)]
     venv = SubprocVecEnv(thunks, start_method="forkserver") if workers > 1 else DummyVecEnv(thunks)
     venv = VecMonitor(venv, info_keywords=("is_success",))
-    venv.seed(seed)
-    curve_file = open(out / "curve.csv", "w", newline="")  # closed after learn()
+    done = int(previous["steps"]) if previous else 0
+    venv.seed(seed + done)  # a resumed run draws new episodes
+    if previous:  # episodes after the last save are trained again: drop their rows
+        kept = read_curve(out / "curve.csv")
+        _write_curve(out / "curve.csv", kept[kept[:, 0] <= done])
+    curve_file = open(out / "curve.csv", "a" if previous else "w", newline="")
     curve = csv.writer(curve_file)
-    curve.writerow(["env_steps", "return", "success"])
+    if not previous:
+        curve.writerow(CURVE_COLUMNS)
+    stats = RunningVectorStats()
+    seconds = float(previous["train_seconds"]) if previous else 0.0
+    t0 = time.perf_counter()
 
-    class Curve(BaseCallback):
-        """Appends each finished episode to ``curve.csv`` as it ends, so a run can be watched."""
+    def save() -> None:
+        from vtbench.atomic import atomic_path
+
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            model.save(f)
+        meta.update(
+            steps=int(model.num_timesteps),
+            workers=workers,
+            train_seconds=round(seconds + time.perf_counter() - t0, 1),
+            state_stats=stats.moments(),
+        )
+        with atomic_path(path.with_suffix(".json")) as tmp:
+            tmp.write_text(json.dumps(meta, indent=2) + "\n")
+
+    class Progress(BaseCallback):
+        """Appends each finished episode to ``curve.csv`` as it ends (a run can be watched) and
+        saves the policy every ``save_every`` env steps."""
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -168,52 +410,117 @@ def train(
                 if ep is not None:
                     curve.writerow([self.num_timesteps, float(ep["r"]), float(info["is_success"])])
             curve_file.flush()
+            if (
+                self.num_timesteps // save_every
+                > (self.num_timesteps - len(self.locals["infos"])) // save_every
+            ):
+                save()
             return True
 
-    model = PPO(
-        "MultiInputPolicy",
-        venv,
-        seed=seed,
-        device="cpu",
-        policy_kwargs={
-            "features_extractor_class": TactileExtractor,
-            **{k: ppo[k] for k in POLICY_KEYS},
-        },
-        verbose=0,
-        **{k: v for k, v in ppo.items() if k not in POLICY_KEYS + SETUP_KEYS},
-    )
-    if ppo["open_gripper"]:
-        with torch.no_grad():
-            model.policy.action_net.bias[GRIPPER] = 1.0
-    t0 = time.perf_counter()
+    if previous:
+        model = PPO.load(str(path), env=venv, device="cpu")
+        meta["bc"] = previous["bc"]
+        stats.restore(previous.get("state_stats"))
+    else:
+        model = PPO(
+            "MultiInputPolicy",
+            venv,
+            seed=seed,
+            device="cpu",
+            policy_kwargs={
+                "features_extractor_class": TactileExtractor,
+                **{k: ppo[k] for k in POLICY_KEYS},
+            },
+            verbose=0,
+            **{k: v for k, v in ppo.items() if k not in POLICY_KEYS + SETUP_KEYS},
+        )
+        if ppo["open_gripper"]:
+            with torch.no_grad():
+                model.policy.action_net.bias[GRIPPER] = 1.0
+        meta["bc"] = {**bc, **_clone(model, env_id, env_kwargs, ppo, reward_weights, bc, seed)}
+    callbacks = [Progress()]
+    if ppo["normalize_state"] and not meta["bc"]["episodes"]:
+        callbacks.append(stats)
     try:
-        model.learn(total_timesteps=int(steps), callback=Curve(), progress_bar=progress)
+        model.learn(
+            total_timesteps=max(0, int(steps) - done),
+            callback=callbacks,
+            progress_bar=progress,
+            reset_num_timesteps=not previous,
+        )
     finally:
         curve_file.close()
-    seconds = time.perf_counter() - t0
     venv.close()
-    path = out / "model.zip"
-    model.save(str(path))
-    meta = {
-        "algo": "PPO",
-        "env_id": env_id,
-        "env_kwargs": env_kwargs,
-        "seed": seed,
-        "steps": int(model.num_timesteps),
-        "workers": workers,
-        "train_seconds": round(seconds, 1),
-        "ppo": ppo,
-        "reward_weights": dict(reward_weights or {}),
-    }
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    save()
     return path
 
 
+def _previous_run(path: Path, meta: dict[str, Any], bc: dict[str, Any]) -> dict | None:
+    """The sidecar of a policy already in ``path`` with the same settings (None if none); a
+    policy trained with other settings is refused, naming what differs."""
+    sidecar_path = path.with_suffix(".json")
+    if not (path.exists() and sidecar_path.exists()):
+        return None
+    previous = json.loads(sidecar_path.read_text())
+    wanted = {**{k: meta[k] for k in RESUMED_SETTINGS}, "bc": bc}
+    had = {
+        **{k: previous.get(k) for k in RESUMED_SETTINGS},
+        "bc": {k: previous.get("bc", {}).get(k) for k in bc},
+    }
+    differ = sorted(k for k in wanted if json.dumps(wanted[k]) != json.dumps(had[k]))
+    if differ:
+        raise ValueError(
+            f"{path.parent} holds a policy trained with other {', '.join(differ)} "
+            f"({', '.join(f'{k}: {had[k]}' for k in differ)}); choose another --out or remove it"
+        )
+    return previous
+
+
+def _clone(model, env_id, env_kwargs, ppo, reward_weights, bc, seed) -> dict[str, Any]:
+    """Behaviour cloning of a fresh policy when ``bc`` asks for it; what the sidecar records."""
+    if bc["episodes"] <= 0:
+        return {}
+    t0 = time.perf_counter()
+    demos = expert_demonstrations(env_id, env_kwargs, bc["episodes"], ppo["gamma"], reward_weights)
+    fit = behaviour_clone(
+        model.policy, demos, bc["epochs"], bc["batch_size"], bc["learning_rate"], seed
+    )
+    if bc["fit_std"]:
+        std = np.maximum(np.asarray(fit["residual_rms"]), float(bc["min_std"]))
+        with torch.no_grad():
+            model.policy.log_std.copy_(torch.as_tensor(np.log(std), dtype=torch.float32))
+    return {
+        "expert_successes": demos.successes,
+        "expert_steps": len(demos.actions),
+        **fit,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def checked_settings(given: dict[str, Any] | None, defaults: dict[str, Any], what: str) -> dict:
+    """``defaults`` overridden by ``given``; a key ``defaults`` lacks is refused with the valid ones."""
+    unknown = sorted(set(given or {}) - set(defaults))
+    if unknown:
+        raise ValueError(f"unknown {what} settings {unknown}; valid: {', '.join(defaults)}")
+    return {**defaults, **(given or {})}
+
+
+CURVE_COLUMNS = ("env_steps", "return", "success")
+
+
 def read_curve(path: Path) -> np.ndarray:
+    if not Path(path).exists():
+        return np.zeros((0, len(CURVE_COLUMNS)))
     with open(path) as f:
         rows = list(csv.DictReader(f))
-    keys = ("env_steps", "return", "success")
-    return np.array([[float(r[k]) for k in keys] for r in rows]).reshape(-1, len(keys))
+    return np.array([[float(r[k]) for k in CURVE_COLUMNS] for r in rows]).reshape(-1, 3)
+
+
+def _write_curve(path: Path, rows: np.ndarray) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CURVE_COLUMNS)
+        writer.writerows([[int(r[0]), float(r[1]), float(r[2])] for r in rows])
 
 
 def binned(curve: np.ndarray, edges: np.ndarray, column: int) -> np.ndarray:
@@ -272,27 +579,26 @@ def add_commands(sub) -> None:
     t.add_argument("--steps", type=int, default=200_000, help="env steps per seed")
     t.add_argument("--workers", type=int, default=2, help="env worker processes")
     t.add_argument("--out", default=None, help="run directory (default runs/rl/<env>)")
-    t.add_argument(
-        "--env-kwarg",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="an env kwarg (VALUE parsed as JSON if it can be), e.g. reward_mode=progress",
+    repeated = (  # flags given once per KEY=VALUE pair
+        (
+            "--env-kwarg",
+            "KEY=VALUE",
+            "an env kwarg (VALUE parsed as JSON if it can be), e.g. reward_mode=progress",
+        ),
+        (
+            "--reward-weight",
+            "TERM=W",
+            "train on the reward terms reweighted, e.g. failure=0 (evaluation is unchanged)",
+        ),
+        ("--ppo", "KEY=VALUE", f"a PPO setting ({', '.join(PPO_KWARGS)}), e.g. log_std_init=-1"),
+        (
+            "--bc",
+            "KEY=VALUE",
+            f"clone the task's expert before PPO ({', '.join(BC_KWARGS)}), e.g. episodes=40",
+        ),
     )
-    t.add_argument(
-        "--reward-weight",
-        action="append",
-        default=[],
-        metavar="TERM=W",
-        help="train on the reward terms reweighted, e.g. failure=0 (evaluation is unchanged)",
-    )
-    t.add_argument(
-        "--ppo",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help=f"a PPO setting ({', '.join(PPO_KWARGS)}), e.g. log_std_init=-1",
-    )
+    for flag, metavar, text in repeated:
+        t.add_argument(flag, action="append", default=[], metavar=metavar, help=text)
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
     p = rl_sub.add_parser("plot", help="learning_curve.png of a run directory")
@@ -310,9 +616,9 @@ def cmd_train(args) -> int:
         env_kwargs = parse_key_values(args.env_kwarg, "--env-kwarg")
         ppo = parse_key_values(args.ppo, "--ppo")
         weights = parse_key_values(args.reward_weight, "--reward-weight")
-        unknown = sorted(set(ppo) - set(PPO_KWARGS))
-        if unknown:
-            raise ValueError(f"unknown PPO settings {unknown}; valid: {', '.join(PPO_KWARGS)}")
+        bc = parse_key_values(args.bc, "--bc")
+        checked_settings(ppo, PPO_KWARGS, "PPO")
+        checked_settings(bc, BC_KWARGS, "behaviour-cloning")
     except ValueError as e:
         return cli_error(str(e))
     for seed in [int(s) for s in args.seeds.split(",") if s]:
@@ -330,6 +636,7 @@ def cmd_train(args) -> int:
             progress=not args.no_progress,
             ppo=ppo,
             reward_weights=weights,
+            bc=bc,
         )
         print(f"wrote {path}")
     print(f"wrote {plot(out)}")
