@@ -271,6 +271,12 @@ def expert_demonstrations(
     )
 
 
+def _heads(policy, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The policy's action mean and value for a batch, through one shared feature pass."""
+    latent_pi, latent_vf = policy.mlp_extractor(policy.extract_features(obs))
+    return policy.action_net(latent_pi), policy.value_net(latent_vf).squeeze(1)
+
+
 def behaviour_clone(
     policy, demos: Demonstrations, epochs: int, batch_size: int, learning_rate: float, seed: int
 ) -> dict[str, Any]:
@@ -295,11 +301,9 @@ def behaviour_clone(
         totals = {"action_mse": 0.0, "value_mse": 0.0}
         for start in range(0, n, int(batch_size)):
             idx = order[start : start + int(batch_size)]
-            latent_pi, latent_vf = policy.mlp_extractor(
-                policy.extract_features({k: v[idx] for k, v in obs.items()})
-            )
-            action_mse = torch.mean((policy.action_net(latent_pi) - actions[idx]) ** 2)
-            value_mse = torch.mean((policy.value_net(latent_vf).squeeze(1) - returns[idx]) ** 2)
+            mean, value = _heads(policy, {k: v[idx] for k, v in obs.items()})
+            action_mse = torch.mean((mean - actions[idx]) ** 2)
+            value_mse = torch.mean((value - returns[idx]) ** 2)
             optimizer.zero_grad()
             (action_mse + value_mse).backward()
             optimizer.step()
@@ -310,10 +314,8 @@ def behaviour_clone(
         squared = torch.zeros(actions.shape[1])
         for start in range(0, n, int(batch_size)):
             sl = slice(start, start + int(batch_size))
-            latent_pi, _ = policy.mlp_extractor(
-                policy.extract_features({k: v[sl] for k, v in obs.items()})
-            )
-            squared += ((policy.action_net(latent_pi) - actions[sl]) ** 2).sum(0)
+            mean, _ = _heads(policy, {k: v[sl] for k, v in obs.items()})
+            squared += ((mean - actions[sl]) ** 2).sum(0)
     out: dict[str, Any] = {k: round(v, 6) for k, v in totals.items()}
     out["residual_rms"] = [round(float(v), 6) for v in torch.sqrt(squared / n)]
     return out
