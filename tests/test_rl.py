@@ -157,6 +157,10 @@ def test_behaviour_cloning_fits_the_expert_and_its_spread(tmp_path):
     meta = json.loads(cloned.with_suffix(".json").read_text())["bc"]
     assert meta["episodes"] == 2 and meta["expert_steps"] == 60 and meta["action_mse"] < before
     _, model = action_error(fitted)
+    extractor = model.policy.features_extractor  # standardised by the demonstrations' moments
+    states = extractor.vector({k: torch.as_tensor(v) for k, v in demos.obs.items()})
+    assert torch.allclose(extractor.vector_mean, states.mean(0), atol=1e-5)
+    assert torch.allclose(extractor.vector_std, states.std(0).clamp_min(rl.MIN_VECTOR_STD))
     residual = json.loads(fitted.with_suffix(".json").read_text())["bc"]["residual_rms"]
     expected = np.log(np.maximum(residual, 0.02))
     assert np.allclose(model.policy.log_std.detach().numpy(), expected, atol=1e-6)
@@ -231,3 +235,87 @@ def test_a_run_continues_from_its_last_save_and_refuses_other_settings(tmp_path)
     assert [200.0, 1.0, 0.0] not in resumed.tolist() and (np.diff(resumed[:, 0]) >= 0).all()
     with pytest.raises(ValueError, match=r"other ppo .*choose another --out"):
         rl.train("VT-Probe-v0", 0, 512, out, 1, kwargs, progress=False, ppo={"n_steps": 128})
+
+
+def test_a_position_and_gripper_policy_commands_four_entries_and_never_rotates(tmp_path):
+    """``actions="position_gripper"`` trains a 4-D policy (translation, gripper); the env and
+    the ``sb3`` agent both get 7-D actions with the rotation entries 0, the gripper at index 6
+    (``open_gripper`` starts it open there)."""
+    import gymnasium as gym
+
+    kwargs = {**rl.ENV_KWARGS, "max_episode_steps": 20}
+    small = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "open_gripper": True}
+    path = rl.train(
+        "VT-Probe-v0", 0, 32, tmp_path, 1, kwargs, progress=False, ppo=small,
+        actions="position_gripper",
+    )  # fmt: skip
+    assert json.loads(path.with_suffix(".json").read_text())["actions"] == "position_gripper"
+    agent = make_agent("sb3", str(path))
+    assert agent.model.action_space.shape == (4,)
+    env = gym.make("VT-Probe-v0", **kwargs)
+    obs, _ = env.reset(seed=0)
+    action = agent.act(obs)
+    assert action.shape == (7,) and np.all(action[3:6] == 0.0) and action[6] > 0.5
+    wrapped = rl.ActionSubset(env, "position_gripper")
+    assert wrapped.action(np.array([0.1, 0.2, 0.3, -1.0])).tolist() == pytest.approx(
+        [0.1, 0.2, 0.3, 0.0, 0.0, 0.0, -1.0]
+    )
+    env.close()
+    with pytest.raises(ValueError, match="unknown action set 'xyz'; valid: full"):
+        rl.action_dims("xyz")
+
+
+def test_the_expert_anchor_pulls_a_drifted_policy_back_at_a_decaying_rate(tmp_path):
+    """After PPO has moved a cloned policy away from the expert, the anchor's steps bring its
+    actions on the demonstrations back (the test fails if the anchor's fit is removed); its
+    learning rate decays per rollout and the run records the anchor's settings."""
+    import torch
+    from stable_baselines3 import PPO
+
+    kwargs = {**rl.ENV_KWARGS, "max_episode_steps": 30}
+    demos = rl.expert_demonstrations("VT-Probe-v0", kwargs, 2, 0.99)
+    settings = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    bc = {"episodes": 2, "epochs": 40, "anchor_steps": 2, "anchor_decay": 0.5}
+    path = rl.train("VT-Probe-v0", 0, 128, tmp_path, 1, kwargs, False, settings, bc=bc)
+    assert json.loads(path.with_suffix(".json").read_text())["bc"]["anchor_steps"] == 2
+    model = PPO.load(str(path), device="cpu")
+
+    def action_error():
+        actions, _ = model.predict(demos.obs, deterministic=True)
+        return float(np.mean((actions - demos.actions) ** 2))
+
+    cloned = action_error()
+    with torch.no_grad():  # what a bad PPO update does to the cloned actor
+        model.policy.action_net.bias.add_(0.5)
+    drifted = action_error()
+    anchor = rl.ExpertAnchor(demos, 60, 1e-3, 0.5, 64, 0)
+    anchor.init_callback(model)
+    assert anchor.rate() == pytest.approx(1e-3 * 0.5**2)  # 128 steps: two rollouts of 64
+    model.num_timesteps = 0
+    anchor.on_rollout_start()
+    assert drifted > 0.2 and action_error() < 0.5 * drifted and cloned < drifted
+    with pytest.raises(ValueError, match="needs demonstrations: set episodes"):
+        rl.train("VT-Probe-v0", 0, 64, tmp_path / "x", 1, kwargs, False, bc={"anchor_steps": 1})
+
+
+def test_training_objects_go_to_the_workers_and_demonstrations_in_turn(monkeypatch, tmp_path):
+    """``objects="train"``: the task's training objects, one env kwarg each, cycled over the
+    demonstration episodes; fewer workers than objects is refused, naming how many it needs."""
+    import gymnasium as gym
+
+    assert rl.training_objects("VT-Probe-v0") == [
+        {"indenter": "box"},
+        {"indenter": "cylinder"},
+        {"indenter": "sphere"},
+    ]
+    made = []
+    make = gym.make
+    monkeypatch.setattr(rl.gym, "make", lambda env_id, **kw: made.append(kw) or make(env_id, **kw))
+    kwargs = {**rl.ENV_KWARGS, "max_episode_steps": 5}
+    variants = rl.training_objects("VT-Probe-v0")[1:]
+    demos = rl.expert_demonstrations("VT-Probe-v0", kwargs, 3, 0.99, variants=variants)
+    assert [kw["indenter"] for kw in made] == ["cylinder", "sphere"] and demos.episodes == 3
+    with pytest.raises(
+        ValueError, match=r"a worker per training object \(3 for VT-Probe-v0, got 2"
+    ):
+        rl.train("VT-Probe-v0", 0, 64, tmp_path, 2, progress=False, objects="train")

@@ -25,10 +25,10 @@ run saves its policy every :data:`SAVE_EVERY` env steps and continues from there
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -53,8 +53,8 @@ PPO_KWARGS: dict[str, Any] = {
     "open_gripper": False,  # start the policy's mean gripper command at fully open (+1)
     # Standardise the state vector by its running mean and spread over the rollouts so far
     # (:class:`RunningVectorStats`, as SB3's VecNormalize does for observations, but saved in
-    # the policy). A cloned policy keeps the identity: cloning on standardised states did worse
-    # closed-loop (0 of 30 probe episodes against 7 of 30; see the README).
+    # the policy). A cloned policy is standardised by its demonstrations' moments instead, kept
+    # fixed: cloned on raw states, the probe policy descended 3 cm beside the block (README).
     "normalize_state": True,
 }
 # Behaviour cloning before PPO (``--bc episodes=40``): the policy's mean and value head are first
@@ -69,11 +69,24 @@ BC_KWARGS: dict[str, Any] = {
     # as wide as the expert's own variability. False keeps PPO's log_std_init.
     "fit_std": True,
     "min_std": 0.01,
+    # The expert anchor kept during PPO (:class:`ExpertAnchor`): cloning-loss Adam steps on the
+    # demonstrations after each PPO update, at a learning rate decaying per rollout; 0: none.
+    "anchor_steps": 0,
+    "anchor_learning_rate": 3e-4,
+    "anchor_decay": 0.99,
 }
 POLICY_KEYS = ("log_std_init",)  # entries of PPO_KWARGS that go to the policy, not to PPO
 SETUP_KEYS = ("open_gripper", "normalize_state")  # entries applied to the built model
 MIN_VECTOR_STD = 0.01  # floor of the state standardisation's spread (1 cm for positions)
-GRIPPER = 6  # the action's gripper entry (absolute width target: -1 closed, +1 open)
+GRIPPER = 6  # the env action's gripper entry (absolute width target: -1 closed, +1 open)
+# The env action entries a policy commands (``--actions NAME``); the others are held at 0 (no
+# rotation). "position_gripper" is Meta-World's 4-D action (TCP translation and gripper): the
+# probe and grasp experts never rotate, and PPO's exploration noise on three rotation entries tilts
+# the pads onto the object's edges (sensor_damage).
+ACTION_SETS: dict[str, tuple[int, ...]] = {
+    "full": tuple(range(7)),
+    "position_gripper": (0, 1, 2, GRIPPER),
+}
 
 
 def _extractor_base():
@@ -204,17 +217,64 @@ class RunningVectorStats(_callback_base()):
             )
 
 
-def _make_env(env_id: str, env_kwargs: dict[str, Any], weights: dict[str, float] | None = None):
+class ActionSubset(gym.ActionWrapper):
+    """The policy commands the env action entries of ``ACTION_SETS[name]``; the rest are 0 (no
+    rotation). :meth:`expand` is the same map for a policy run outside this wrapper (the ``sb3``
+    agent)."""
+
+    def __init__(self, env: gym.Env, name: str):
+        super().__init__(env)
+        self.dims = action_dims(name)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(self.dims),), np.float32)
+
+    @staticmethod
+    def expand(action: np.ndarray, dims: tuple[int, ...]) -> np.ndarray:
+        full = np.zeros(7, np.float32)
+        full[list(dims)] = action
+        return full
+
+    def action(self, action):
+        return self.expand(action, self.dims)
+
+
+OBJECT_CHOICES = ("default", "train")
+
+
+def training_objects(env_id: str) -> list[dict[str, str]]:
+    """The env kwargs that select each of the task's training objects (``--objects train``)."""
+    from vtbench.core.registry import discover_tasks
+    from vtbench.eval.protocols import object_kwarg
+
+    cls = next((c for c in discover_tasks().values() if c.env_id() == env_id), None)
+    key = object_kwarg(cls) if cls is not None else None
+    if key is None:
+        raise ValueError(f"{env_id} has no objects to train on in turn; use objects='default'")
+    return [{key: name} for name in cls.train_objects]
+
+
+def action_dims(name: str) -> tuple[int, ...]:
+    if name not in ACTION_SETS:
+        raise ValueError(f"unknown action set {name!r}; valid: {', '.join(ACTION_SETS)}")
+    return ACTION_SETS[name]
+
+
+def _make_env(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    weights: dict[str, float] | None = None,
+    actions: str = "full",
+):
     def thunk():
         import vtbench  # noqa: F401  (registers the ids in the worker)
 
         env = _drop_timestamps(gym.make(env_id, **env_kwargs))
-        return TermWeights(env, weights) if weights else env
+        env = TermWeights(env, weights) if weights else env
+        return ActionSubset(env, actions) if actions != "full" else env
 
     return thunk
 
 
-@dataclass
+@dataclasses.dataclass
 class Demonstrations:
     """The expert's control steps as the policy sees them: observations (the PPO env's keys),
     actions, and the discounted return-to-go of the training reward (the value head's target)."""
@@ -232,23 +292,27 @@ def expert_demonstrations(
     episodes: int,
     gamma: float,
     weights: dict[str, float] | None = None,
+    variants: list[dict[str, Any]] | None = None,
 ) -> Demonstrations:
     """Runs the task's scripted expert for ``episodes`` episodes on collection seeds (outside
     every protocol's) through the dataset collector, and returns its steps for cloning.
 
     The env is the training env (same kwargs, and ``weights`` applied), so the returns are those
-    of the reward PPO will see; observations are read back from the recorded streams."""
+    of the reward PPO will see; observations are read back from the recorded streams. Episode
+    ``i`` runs with the env kwargs ``variants[i % len(variants)]`` added (the training objects in
+    turn, :func:`training_objects`)."""
     from vtbench.data.collect import check_collection_seeds, collection_seed, run_expert_episode
 
-    env = gym.make(env_id, **env_kwargs)
-    env = TermWeights(env, weights) if weights else env
-    keys = [k for k in env.observation_space.spaces if k != "timestamps"]
+    variants = variants or [{}]
+    envs = [gym.make(env_id, **{**env_kwargs, **v}) for v in variants]
+    envs = [TermWeights(env, weights) if weights else env for env in envs]
+    keys = [k for k in envs[0].observation_space.spaces if k != "timestamps"]
     seeds = [collection_seed(env_id, "rl-demonstration", "", i, 0) for i in range(episodes)]
     check_collection_seeds(seeds)
     obs: dict[str, list] = {k: [] for k in keys}
     actions, returns, successes = [], [], 0
-    for seed in seeds:
-        ep = run_expert_episode(env, seed, [], {})
+    for i, seed in enumerate(seeds):
+        ep = run_expert_episode(envs[i % len(envs)], seed, [], {})
         steps = np.arange(ep.attrs["n_steps"])
         for k in keys:
             obs[k].append(ep.streams[k].at(steps))
@@ -261,7 +325,8 @@ def expert_demonstrations(
             to_go[t] = running
         returns.append(to_go)
         successes += int(ep.attrs["outcome"]["success"])
-    env.close()
+    for env in envs:
+        env.close()
     return Demonstrations(
         obs={k: np.concatenate(v).astype(np.float32) for k, v in obs.items()},
         actions=np.concatenate(actions).astype(np.float32),
@@ -321,8 +386,64 @@ def behaviour_clone(
     return out
 
 
+class ExpertAnchor(_callback_base()):
+    """Keeps PPO's fine-tuning of a cloned policy near the expert: after each PPO update,
+    ``steps`` Adam steps of the cloning loss (action MSE) on random batches of the
+    demonstrations, at a learning rate that decays by ``decay`` per rollout, so the task's reward
+    takes over as the anchor fades.
+
+    This is the idea of the demonstration-augmented policy gradient (DAPG, Rajeswaran et al.,
+    2018: a behaviour-cloning term beside the policy gradient, its weight decaying geometrically),
+    as interleaved steps because SB3's PPO loss has no hook for a second term. Without it, PPO
+    lost the cloned policy's successes on VT-Probe-v0 within about 12k env steps (README)."""
+
+    def __init__(
+        self,
+        demos: Demonstrations,
+        steps: int,
+        learning_rate: float,
+        decay: float,
+        batch_size: int,
+        seed: int,
+    ):
+        super().__init__()
+        self.obs = {k: torch.as_tensor(v) for k, v in demos.obs.items()}
+        self.actions = torch.as_tensor(demos.actions)
+        self.steps, self.batch_size = int(steps), int(batch_size)
+        self.learning_rate, self.decay = float(learning_rate), float(decay)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.optimizer: torch.optim.Optimizer | None = None
+
+    def _on_step(self) -> bool:
+        return True
+
+    def rate(self) -> float:
+        """The anchor's learning rate after the rollouts so far (a resumed run continues it)."""
+        rollouts = self.model.num_timesteps // (self.model.n_steps * self.model.n_envs)
+        return self.learning_rate * self.decay**rollouts
+
+    def _on_rollout_start(self) -> None:  # after the previous PPO update (and before the first)
+        policy = self.model.policy
+        if self.optimizer is None:
+            params = [p for n, p in policy.named_parameters() if n != "log_std"]
+            self.optimizer = torch.optim.Adam(params, lr=self.learning_rate)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.rate()
+        policy.set_training_mode(True)
+        for _ in range(self.steps):
+            idx = torch.randint(len(self.actions), (self.batch_size,), generator=self.generator)
+            mean, _ = _heads(policy, {k: v[idx] for k, v in self.obs.items()})
+            loss = torch.mean((mean - self.actions[idx]) ** 2)
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+        policy.set_training_mode(False)
+
+
 SAVE_EVERY = 50_000  # env steps between the checkpoints a cut-off run resumes from
-RESUMED_SETTINGS = ("algo", "env_id", "env_kwargs", "seed", "ppo", "reward_weights")
+RESUMED_SETTINGS = (
+    *("algo", "env_id", "env_kwargs", "seed", "objects", "actions", "ppo", "reward_weights"),
+)
 
 
 def train(
@@ -336,13 +457,18 @@ def train(
     ppo: dict[str, Any] | None = None,
     reward_weights: dict[str, float] | None = None,
     bc: dict[str, Any] | None = None,
+    actions: str = "full",
+    objects: str = "default",
     save_every: int = SAVE_EVERY,
 ) -> Path:
     """Trains one PPO policy; returns the path of its ``model.zip`` (see the module docstring).
 
     ``ppo`` overrides entries of :data:`PPO_KWARGS`; ``reward_weights`` trains on the env's
     reward terms reweighted (:class:`TermWeights`); ``bc`` entries of :data:`BC_KWARGS` clone
-    the expert first (:func:`behaviour_clone`); all are recorded in the sidecar.
+    the expert first (:func:`behaviour_clone`); ``actions`` names the env action entries the
+    policy commands (:data:`ACTION_SETS`); ``objects="train"`` gives worker ``i`` (and
+    demonstration episode ``i``) the task's ``i``-th training object in turn (one worker per
+    object at least), ``"default"`` the env's default object; all are recorded in the sidecar.
 
     Resumable: ``model.zip`` and its sidecar are saved every ``save_every`` env steps; a call
     whose ``out`` holds a policy trained with the same settings for fewer than ``steps``
@@ -350,6 +476,13 @@ def train(
     with other settings is refused."""
     ppo = checked_settings(ppo, PPO_KWARGS, "PPO")
     bc = checked_settings(bc, BC_KWARGS, "behaviour-cloning")
+    dims = action_dims(actions)
+    variants = training_objects(env_id) if objects == "train" else [{}]
+    if objects not in OBJECT_CHOICES or len(variants) > workers:
+        raise ValueError(
+            f"objects={objects!r}: choose one of {', '.join(OBJECT_CHOICES)}; 'train' needs a "
+            f"worker per training object ({len(variants)} for {env_id}, got {workers})"
+        )
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -365,6 +498,8 @@ def train(
                 "env_id": env_id,
                 "env_kwargs": env_kwargs,
                 "seed": seed,
+                "objects": objects,
+                "actions": actions,
                 "ppo": ppo,
                 "reward_weights": dict(reward_weights or {}),
             }
@@ -372,7 +507,10 @@ def train(
     )
     previous = _previous_run(path, meta, bc)
     torch.set_num_threads(1)
-    thunks = [_make_env(env_id, env_kwargs, reward_weights) for _ in range(workers)]
+    thunks = [
+        _make_env(env_id, {**env_kwargs, **variants[i % len(variants)]}, reward_weights, actions)
+        for i in range(workers)
+    ]
     venv = SubprocVecEnv(thunks, start_method="forkserver") if workers > 1 else DummyVecEnv(thunks)
     venv = VecMonitor(venv, info_keywords=("is_success",))
     done = int(previous["steps"]) if previous else 0
@@ -419,10 +557,13 @@ def train(
                 save()
             return True
 
+    demos = None
     if previous:
         model = PPO.load(str(path), env=venv, device="cpu")
         meta["bc"] = previous["bc"]
         stats.restore(previous.get("state_stats"))
+        if bc["anchor_steps"]:  # the same collection seeds: the same demonstrations
+            demos = _demonstrations(env_id, env_kwargs, ppo, reward_weights, bc, dims, variants)
     else:
         model = PPO(
             "MultiInputPolicy",
@@ -438,9 +579,19 @@ def train(
         )
         if ppo["open_gripper"]:
             with torch.no_grad():
-                model.policy.action_net.bias[GRIPPER] = 1.0
-        meta["bc"] = {**bc, **_clone(model, env_id, env_kwargs, ppo, reward_weights, bc, seed)}
+                model.policy.action_net.bias[dims.index(GRIPPER)] = 1.0
+        meta["bc"] = dict(bc)
+        if bc["episodes"] > 0:
+            t_clone = time.perf_counter()
+            demos = _demonstrations(env_id, env_kwargs, ppo, reward_weights, bc, dims, variants)
+            meta["bc"].update(_clone(model, demos, bc, seed, ppo["normalize_state"]))
+            meta["bc"]["seconds"] = round(time.perf_counter() - t_clone, 1)
     callbacks = [Progress()]
+    if bc["anchor_steps"]:
+        if demos is None:
+            raise ValueError("an expert anchor (anchor_steps) needs demonstrations: set episodes")
+        anchor = (bc[k] for k in ("anchor_steps", "anchor_learning_rate", "anchor_decay"))
+        callbacks.append(ExpertAnchor(demos, *anchor, bc["batch_size"], seed))
     if ppo["normalize_state"] and not meta["bc"]["episodes"]:
         callbacks.append(stats)
     try:
@@ -478,12 +629,24 @@ def _previous_run(path: Path, meta: dict[str, Any], bc: dict[str, Any]) -> dict 
     return previous
 
 
-def _clone(model, env_id, env_kwargs, ppo, reward_weights, bc, seed) -> dict[str, Any]:
-    """Behaviour cloning of a fresh policy when ``bc`` asks for it; what the sidecar records."""
-    if bc["episodes"] <= 0:
-        return {}
-    t0 = time.perf_counter()
-    demos = expert_demonstrations(env_id, env_kwargs, bc["episodes"], ppo["gamma"], reward_weights)
+def _demonstrations(env_id, env_kwargs, ppo, reward_weights, bc, dims, variants) -> Demonstrations:
+    """The expert's demonstrations for ``bc``, on the action entries ``dims`` the policy commands."""
+    demos = expert_demonstrations(
+        env_id, env_kwargs, bc["episodes"], ppo["gamma"], reward_weights, variants
+    )
+    return dataclasses.replace(demos, actions=demos.actions[:, list(dims)])
+
+
+def _clone(model, demos: Demonstrations, bc, seed, standardise: bool) -> dict[str, Any]:
+    """Behaviour cloning of a fresh policy on ``demos``; what the sidecar records. With
+    ``standardise`` the state vector is standardised by the demonstrations' moments, kept fixed
+    (running moments would shift the inputs under the cloned weights)."""
+    if standardise:
+        extractor = model.policy.features_extractor
+        v = extractor.vector({k: torch.as_tensor(a) for k, a in demos.obs.items()})
+        with torch.no_grad():
+            extractor.vector_mean.copy_(v.mean(0))
+            extractor.vector_std.copy_(v.std(0).clamp_min(MIN_VECTOR_STD))
     fit = behaviour_clone(
         model.policy, demos, bc["epochs"], bc["batch_size"], bc["learning_rate"], seed
     )
@@ -495,7 +658,6 @@ def _clone(model, env_id, env_kwargs, ppo, reward_weights, bc, seed) -> dict[str
         "expert_successes": demos.successes,
         "expert_steps": len(demos.actions),
         **fit,
-        "seconds": round(time.perf_counter() - t0, 1),
     }
 
 
@@ -601,6 +763,19 @@ def add_commands(sub) -> None:
     )
     for flag, metavar, text in repeated:
         t.add_argument(flag, action="append", default=[], metavar=metavar, help=text)
+    t.add_argument(
+        "--actions",
+        default="full",
+        choices=list(ACTION_SETS),
+        help="the env action entries the policy commands (position_gripper: translation and "
+        "gripper, no rotation)",
+    )
+    t.add_argument(
+        "--objects",
+        default="default",
+        choices=OBJECT_CHOICES,
+        help="train: the task's training objects in turn over the workers and demonstrations",
+    )
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
     p = rl_sub.add_parser("plot", help="learning_curve.png of a run directory")
@@ -639,6 +814,8 @@ def cmd_train(args) -> int:
             ppo=ppo,
             reward_weights=weights,
             bc=bc,
+            actions=args.actions,
+            objects=args.objects,
         )
         print(f"wrote {path}")
     print(f"wrote {plot(out)}")

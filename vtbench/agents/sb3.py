@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from vtbench.agents.protocol import EpisodeSpec
+from vtbench.rl import ACTION_SETS, ActionSubset
 
 # The env kwargs that decide what a policy observes, taken from the sidecar; the others (episode
 # length, sensor, embodiment) stay the protocol's to set.
@@ -65,6 +66,8 @@ class SB3Agent:
         self.env_kwargs = dict(env_kwargs)
         self.features = tuple(getattr(self.model.observation_space, "spaces", {}))
         self.deterministic = bool(deterministic)
+        # A policy trained on a subset of the action entries (``vtbench rl train --actions``).
+        self.action_dims = tuple(ACTION_SETS[meta.get("actions", "full")])
 
     def reset(self, spec: EpisodeSpec, seed: int) -> None:
         missing = sorted(set(self.features) - set(spec.observation_keys))
@@ -78,4 +81,4 @@ class SB3Agent:
         action, _ = self.model.predict(
             {k: obs[k] for k in self.features}, deterministic=self.deterministic
         )
-        return np.asarray(action, np.float32)
+        return ActionSubset.expand(np.asarray(action, np.float32), self.action_dims)
