@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ def trained(tmp_path_factory):
     return out, path
 
 
-def test_a_smoke_run_writes_the_policy_its_sidecar_and_a_curve(trained):
+def test_a_smoke_run_writes_the_policy_its_sidecar_and_a_curve(trained, tmp_path, capsys):
     out, path = trained
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["algo"] == "PPO"
@@ -33,6 +34,11 @@ def test_a_smoke_run_writes_the_policy_its_sidecar_and_a_curve(trained):
     assert len(curve) >= 4 and set(np.unique(curve[:, 2])) <= {0.0, 1.0}
     assert (np.diff(curve[:, 0]) >= 0).all()
     assert main(["rl", "plot", str(out)]) == 0 and (out / "learning_curve.png").stat().st_size > 0
+    other, both = tmp_path / "other", tmp_path / "both.png"
+    shutil.copytree(out, other)  # runs side by side (a before/after pair) need a file name
+    assert main(["rl", "plot", str(out), str(other), "--out", str(both)]) == 0 and both.exists()
+    assert main(["rl", "plot", str(out), str(other)]) == 2
+    assert "--out PATH.png" in capsys.readouterr().err
 
 
 def test_the_sb3_agent_runs_the_policy_through_the_protocols(trained, tmp_path):

@@ -18,8 +18,16 @@ a signal from the first motion. Why SB3's own ``SubprocVecEnv`` (forkserver) rat
 envs. The feature extractor (:class:`TactileExtractor`) is a small convolution per pad over the
 marker lattice beside an MLP over the proprioception and privileged state, standardised by
 running statistics kept in the policy (:class:`RunningVectorStats`). ``--bc episodes=N`` first
-clones the task's scripted expert (:func:`expert_demonstrations`, :func:`behaviour_clone`). A
-run saves its policy every :data:`SAVE_EVERY` env steps and continues from there when re-run.
+clones the task's scripted expert (:func:`expert_demonstrations`, :func:`behaviour_clone`), and
+``--bc anchor_steps=K`` keeps a decaying cloning loss beside PPO's (:class:`ExpertAnchor`);
+``--actions position_gripper`` commands translation and gripper only (:data:`ACTION_SETS`);
+``--objects train`` spreads the task's training objects over the workers. A run saves its policy
+every :data:`SAVE_EVERY` env steps and continues from there when re-run.
+
+The recipe that solves VT-Probe-v0 (README, "Reinforcement learning")::
+
+    vtbench rl train --env VT-Probe-v0 --seeds 0,1,2 --steps 100000 --workers 1 \\
+        --actions position_gripper --bc episodes=100 --bc anchor_steps=20 --ppo learning_rate=1e-4
 """
 
 from __future__ import annotations
@@ -698,35 +706,45 @@ def binned(curve: np.ndarray, edges: np.ndarray, column: int) -> np.ndarray:
     )
 
 
-def plot(run_dir: str | Path, bins: int = 20) -> Path:
-    """``learning_curve.png`` over the ``seed*/curve.csv`` of a run directory."""
+def plot(*run_dirs: str | Path, out: str | Path | None = None, bins: int = 20) -> Path:
+    """A learning-curve PNG over the ``seed*/curve.csv`` of each run directory: success rate and
+    return against env steps, mean and min-max over its seeds, one line per run (labelled by
+    the directory's name). Written to ``out``, by default the only run's ``learning_curve.png``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run_dir = Path(run_dir)
-    curves = [read_curve(p) for p in sorted(run_dir.glob("seed*/curve.csv"))]
-    curves = [c for c in curves if len(c)]
-    if not curves:
-        raise FileNotFoundError(f"no finished episodes in {run_dir}/seed*/curve.csv")
-    edges = np.linspace(0.0, max(c[-1, 0] for c in curves), bins + 1)
-    centres = 0.5 * (edges[1:] + edges[:-1])
+    runs = {}
+    for run_dir in map(Path, run_dirs):
+        curves = [read_curve(p) for p in sorted(run_dir.glob("seed*/curve.csv"))]
+        runs[run_dir] = [c for c in curves if len(c)]
+        if not runs[run_dir]:
+            raise FileNotFoundError(f"no finished episodes in {run_dir}/seed*/curve.csv")
+    if out is None and len(runs) != 1:
+        raise ValueError("several runs go to one figure: name it with --out PATH.png")
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, column, label in ((axes[0], 2, "success rate"), (axes[1], 1, "episode return")):
-        per_seed = np.stack([binned(c, edges, column) for c in curves])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a bin no seed finished in: a gap
-            ax.plot(centres, np.nanmean(per_seed, axis=0), color="C0")
-            ax.fill_between(
-                centres, np.nanmin(per_seed, axis=0), np.nanmax(per_seed, axis=0), alpha=0.25
-            )
+    for colour, (run_dir, curves) in enumerate(runs.items()):
+        edges = np.linspace(0.0, max(c[-1, 0] for c in curves), bins + 1)
+        centres = 0.5 * (edges[1:] + edges[:-1])
+        label = f"{run_dir.name} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
+        for ax, column in ((axes[0], 2), (axes[1], 1)):
+            per_seed = np.stack([binned(c, edges, column) for c in curves])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a bin no seed finished in: a gap
+                mean = np.nanmean(per_seed, axis=0)
+                low, high = np.nanmin(per_seed, axis=0), np.nanmax(per_seed, axis=0)
+            ax.plot(centres, mean, color=f"C{colour}", label=label)
+            ax.fill_between(centres, low, high, color=f"C{colour}", alpha=0.25)
+    for ax, name in ((axes[0], "success rate"), (axes[1], "episode return")):
         ax.set_xlabel("env steps")
-        ax.set_ylabel(label)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:.0f}k")
+        ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"PPO on {run_dir.name}: mean and min-max over {len(curves)} seed(s)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("PPO training episodes: mean and min-max over seeds")
     fig.tight_layout()
-    path = run_dir / "learning_curve.png"
+    path = Path(out) if out is not None else next(iter(runs)) / "learning_curve.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -778,8 +796,9 @@ def add_commands(sub) -> None:
     )
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
-    p = rl_sub.add_parser("plot", help="learning_curve.png of a run directory")
-    p.add_argument("run", help="run directory holding seed*/curve.csv")
+    p = rl_sub.add_parser("plot", help="the learning curves of one or more run directories")
+    p.add_argument("run", nargs="+", help="run directories holding seed*/curve.csv")
+    p.add_argument("--out", default=None, help="PNG path (default RUN/learning_curve.png)")
     p.set_defaults(func=cmd_plot)
 
 
@@ -823,5 +842,10 @@ def cmd_train(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    print(f"wrote {plot(args.run)}")
+    try:
+        print(f"wrote {plot(*args.run, out=args.out)}")
+    except ValueError as e:
+        from vtbench.cli import cli_error
+
+        return cli_error(str(e))
     return 0
