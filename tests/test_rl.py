@@ -325,3 +325,16 @@ def test_training_objects_go_to_the_workers_and_demonstrations_in_turn(monkeypat
         ValueError, match=r"a worker per training object \(3 for VT-Probe-v0, got 2"
     ):
         rl.train("VT-Probe-v0", 0, 64, tmp_path, 2, progress=False, objects="train")
+
+
+def test_a_committed_probe_policy_still_lifts_the_block(tmp_path):
+    """The PPO policy in ``docs/rl`` (seed 1, 200k steps; 17 of 20 on this protocol) lifts the
+    box in the protocol's first episodes through the ``sb3`` agent: a regression check of the
+    adapter, the action expansion and the policy's state standardisation together."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    policy = root / "docs" / "rl" / "VT-Probe-v0" / "seed1" / "model.zip"
+    wl = build_work_list(str(root / "docs" / "protocols" / "rl-default-object.json"), "probe")
+    run = evaluate(wl, "sb3", str(policy), out_dir=tmp_path, limit=4)
+    assert len(run.records) == 4 and sum(r["success"] for r in run.records) >= 3

@@ -4,7 +4,8 @@
 trained with SB3 (by ``vtbench rl train`` or by anyone) into the evaluation protocols and the
 leaderboard. The zip's sidecar ``model.json`` (written by ``vtbench rl train``) names the
 algorithm and the env kwargs the policy was trained with (observation mode, privileged state,
-sensor); without it, pass them as agent options (``--agent-option algo=SAC --agent-option
+sensor) and the action entries it commands (``vtbench rl train --actions``: the others are held
+at 0); without it, pass them as agent options (``--agent-option algo=SAC --agent-option
 env_kwargs='{"obs_mode": "tactile"}'``). Actions are the policy's deterministic ones.
 """
 
