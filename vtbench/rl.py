@@ -250,11 +250,11 @@ OBJECT_CHOICES = ("default", "train")
 
 def training_objects(env_id: str) -> list[dict[str, str]]:
     """The env kwargs that select each of the task's training objects (``--objects train``)."""
-    from vtbench.core.registry import discover_tasks
+    from vtbench.core.registry import task_for_env_id
     from vtbench.eval.protocols import object_kwarg
 
-    cls = next((c for c in discover_tasks().values() if c.env_id() == env_id), None)
-    key = object_kwarg(cls) if cls is not None else None
+    cls = task_for_env_id(env_id)
+    key = object_kwarg(cls)
     if key is None:
         raise ValueError(f"{env_id} has no objects to train on in turn; use objects='default'")
     return [{key: name} for name in cls.train_objects]
@@ -344,6 +344,11 @@ def expert_demonstrations(
     )
 
 
+def _cloned_parameters(policy) -> list[nn.Parameter]:
+    """What cloning fits: every parameter but the action's log standard deviation."""
+    return [p for n, p in policy.named_parameters() if n != "log_std"]
+
+
 def _heads(policy, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
     """The policy's action mean and value for a batch, through one shared feature pass."""
     latent_pi, latent_vf = policy.mlp_extractor(policy.extract_features(obs))
@@ -364,8 +369,7 @@ def behaviour_clone(
     obs = {k: torch.as_tensor(v) for k, v in demos.obs.items()}
     actions = torch.as_tensor(demos.actions)
     returns = torch.as_tensor(demos.returns)
-    params = [p for n, p in policy.named_parameters() if n != "log_std"]
-    optimizer = torch.optim.Adam(params, lr=learning_rate)
+    optimizer = torch.optim.Adam(_cloned_parameters(policy), lr=learning_rate)
     generator = torch.Generator().manual_seed(int(seed))
     n = len(actions)
     policy.set_training_mode(True)
@@ -433,8 +437,7 @@ class ExpertAnchor(_callback_base()):
     def _on_rollout_start(self) -> None:  # after the previous PPO update (and before the first)
         policy = self.model.policy
         if self.optimizer is None:
-            params = [p for n, p in policy.named_parameters() if n != "log_std"]
-            self.optimizer = torch.optim.Adam(params, lr=self.learning_rate)
+            self.optimizer = torch.optim.Adam(_cloned_parameters(policy), lr=self.learning_rate)
         for group in self.optimizer.param_groups:
             group["lr"] = self.rate()
         policy.set_training_mode(True)
@@ -449,8 +452,15 @@ class ExpertAnchor(_callback_base()):
 
 
 SAVE_EVERY = 50_000  # env steps between the checkpoints a cut-off run resumes from
-RESUMED_SETTINGS = (
-    *("algo", "env_id", "env_kwargs", "seed", "objects", "actions", "ppo", "reward_weights"),
+RESUMED_SETTINGS = (  # what a continued run must share with the saved one
+    "algo",
+    "env_id",
+    "env_kwargs",
+    "seed",
+    "objects",
+    "actions",
+    "ppo",
+    "reward_weights",
 )
 
 

@@ -48,16 +48,11 @@ class ExpertAgent:
 def _task_from_spec(spec: EpisodeSpec):
     import dataclasses
 
-    from vtbench.core.registry import TASKS, discover_tasks
+    from vtbench.core.registry import task_for_env_id
 
-    if not TASKS:
-        discover_tasks()
-    for cls in TASKS.values():
-        if cls.env_id() == spec.env_id:
-            fields = {f.name for f in dataclasses.fields(cls.Config)}
-            config = cls.Config(**{k: v for k, v in spec.env_kwargs.items() if k in fields})
-            return cls(config)
-    raise ValueError(f"no registered task has env id {spec.env_id!r}")
+    cls = task_for_env_id(spec.env_id)
+    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    return cls(cls.Config(**{k: v for k, v in spec.env_kwargs.items() if k in fields}))
 
 
 class RandomAgent:

@@ -74,6 +74,16 @@ def get_task(name: str) -> type:
     return TASKS[name]
 
 
+def task_for_env_id(env_id: str) -> type:
+    """The registered task class whose env id is ``env_id``."""
+    if not TASKS:
+        discover_tasks()
+    for cls in TASKS.values():
+        if cls.env_id() == env_id:
+            return cls
+    raise ValueError(f"no registered task has env id {env_id!r}")
+
+
 def env_ids() -> list[str]:
     if not TASKS:
         discover_tasks()
