@@ -74,3 +74,47 @@ def test_layout_names_are_on_the_task_page(env_id):
         text = readme.read_text()
         missing = [n for n in names if f"`{n}`" not in text]
         assert not missing, f"{readme.parent.name}/README.md does not name {missing}"
+
+
+def test_columns_follow_the_names_in_order():
+    layout = PrivilegedLayout.parse("pos(3) yaw ridge(2,3)")
+    assert layout.columns(("yaw", "pos")) == (3, 0, 1, 2)
+    assert layout.columns(("ridge",)) == tuple(range(4, 10))
+    with pytest.raises(UnknownNameError, match="valid privileged fields"):
+        layout.columns(("mass",))
+
+
+# What no camera measures: physical parameters, progress, the expert's bookkeeping.
+NOT_OBSERVABLE = (
+    "mass",
+    "friction",
+    "crush_force",
+    "force",
+    "force_band",
+    "peeled",
+    "frontier",
+    "cut_fraction",
+    "front_z",
+    "erased",
+    "ink",
+    "success_fraction",
+    "erase_length",
+    "clearance",
+    "estimate_error",
+    "start_width",
+)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_every_task_declares_which_privileged_fields_a_camera_could_measure(env_id):
+    task = get_task(env_id.split("-")[1].lower())
+    fields = task.observable_fields
+    assert fields, f"{task.name} declares no observable_fields (the state-oracle agents' input)"
+    assert len(set(fields)) == len(fields)
+    assert set(fields) <= set(task.privileged_layout.names)
+    assert not set(fields) & set(NOT_OBSERVABLE), set(fields) & set(NOT_OBSERVABLE)
+    env = gym.make(env_id, obs_mode="state", privileged=True)
+    obs, _ = env.reset(seed=0)
+    state = obs["privileged"][list(task.privileged_layout.columns(fields))]
+    assert np.isfinite(state).all()
+    env.close()

@@ -161,6 +161,16 @@ class AdjustTask(Task):
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 600
     privileged_layout = PRIVILEGED
+    # The object's rotation and its rate, where it sits in the hand, the stand and the object's
+    # size; not the start angle or the expert's start command.
+    observable_fields = (
+        "angle",
+        "rate",
+        "com_in_hand",
+        "stand_below_tcp",
+        "free_length",
+        "half_width",
+    )
     perturbation_body = "adjust/object"
 
     # -- scene -------------------------------------------------------------------------------------

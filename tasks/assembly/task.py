@@ -144,6 +144,18 @@ class AssemblyTask(Task):
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 1200
     privileged_layout = PRIVILEGED
+    # The plug's pose and size, and the port estimate (the vision-level measurement, 2 mm
+    # error); not mass, clearance or the error bound.
+    observable_fields = (
+        "tip",
+        "object_x",
+        "object_z",
+        "port_estimate",
+        "estimate_yaw_cos_sin",
+        "plug_length",
+        "grip_thickness",
+        "two_pin",
+    )
     perturbation_body = "assembly/port_mount"
 
     # -- scene -----------------------------------------------------------------------------------

@@ -163,6 +163,17 @@ class CutTask(Task):
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 900
     privileged_layout = PRIVILEGED
+    # Blade, mark and board poses and sizes; not the cut front or the cut fraction (progress).
+    observable_fields = (
+        "edge_pos",
+        "edge_dir",
+        "blade_normal",
+        "cut_top",
+        "cut_normal",
+        "board_z",
+        "radius",
+        "blade_half_length",
+    )
     perturbation_body = "cut/board"
 
     # -- scene -----------------------------------------------------------------------------------

@@ -208,6 +208,8 @@ class GraspTask(Task):
     eval_objects = EVAL_FRUITS
     max_episode_steps = 420
     privileged_layout = PRIVILEGED
+    # The fruit's pose and size; not mass, friction or crush force.
+    observable_fields = ("fruit_pos", "fruit_quat", "semi_axes")
     perturbation_body = "grasp/fruit"
 
     # -- scene -----------------------------------------------------------------------------------

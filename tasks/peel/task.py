@@ -173,6 +173,16 @@ class PeelTask(Task):
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 900
     privileged_layout = PRIVILEGED
+    # Vegetable pose, band and ridge, blade pose; not the peeled fraction or the frontier.
+    observable_fields = (
+        "vegetable_pos",
+        "yaw_cos_sin",
+        "band",
+        "ridge",
+        "strip_width",
+        "blade",
+        "blade_axis",
+    )
     perturbation_body = "peel/vegetable"
 
     # -- scene -----------------------------------------------------------------------------------

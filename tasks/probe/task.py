@@ -81,6 +81,8 @@ class ProbeTask(Task):
     eval_objects = tuple(INDENTERS)
     max_episode_steps = 300
     privileged_layout = PRIVILEGED
+    # The indenter's pose and size.
+    observable_fields = ("indenter_pos", "indenter_quat", "half_height")
     perturbation_body = "probe/indenter"
 
     def build(self, spec, scene):

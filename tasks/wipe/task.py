@@ -219,6 +219,18 @@ class WipeTask(Task):
     eval_objects = EVAL_OBJECTS
     max_episode_steps = 1500
     privileged_layout = PRIVILEGED
+    # Object pose, kind and profile, the band, the sponge in the hand; not the force band, ink,
+    # erased fraction or pressing force.
+    observable_fields = (
+        "object_pos",
+        "object_yaw",
+        "kind",
+        "band",
+        "profile_z0",
+        "profile_dz",
+        "profile_radii",
+        "tool_offset",
+    )
     perturbation_body = "wipe/object"
     # The arm's set-points ramp over each control step: a step change every 1/60 s jerks the
     # friction-held tool and costs the solver extra Newton iterations (README, "Set-point ramp").

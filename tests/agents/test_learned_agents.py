@@ -4,6 +4,8 @@ Registry-driven: an agent folder whose ``AGENT`` is a
 :class:`vtbench.learning.agent.DiffusionPolicyAgent` gets these checks without an edit here.
 """
 
+import dataclasses
+
 import pytest
 
 from vtbench.agents.registry import available_agents, get_agent_factory
@@ -12,7 +14,9 @@ from vtbench.learning.agent import DiffusionPolicyAgent
 from vtbench.learning.config import config_from_dict, config_to_dict
 from vtbench.learning.policy import DiffusionPolicyConfig
 
-COMMITTED_LIMIT_MB = 30.0  # all committed dp / dp_tactile checkpoints together
+# All committed checkpoints of dp, dp_tactile, dp_state and dp_tactile_state together.
+COMMITTED_LIMIT_MB = 40.0
+LADDER = ("dp", "dp_tactile", "dp_state", "dp_tactile_state")
 
 
 def learned():
@@ -30,8 +34,9 @@ def learned():
 LEARNED = learned()
 
 
-def test_the_papers_diffusion_baselines_are_installed():
-    assert {"dp", "dp_tactile"} <= set(LEARNED)
+def test_the_papers_diffusion_baselines_and_their_state_rungs_are_installed():
+    assert set(LADDER) <= set(LEARNED)
+    assert [LEARNED[n].privileged_reference for n in LADDER] == [False, False, True, True]
 
 
 @pytest.mark.parametrize("name", sorted(LEARNED))
@@ -67,13 +72,19 @@ def test_committed_checkpoints_load_and_match_the_standard_recipe(name, path):
     assert (ctx.sensor, ctx.embodiment) == (settings["sensor"], settings["embodiment"])
     assert ctx.image_size == (settings["image_size"],) * 2
     assert model.checkpoint.storage_dtype == "float16"
-    assert model.config == cls.policy_config, f"{path} was trained with another config"
+    expected = cls.policy_config
+    saved = model.checkpoint.configs["policy"]["observation"]
+    if "clip_observations" not in saved:  # trained before observations were mapped linearly
+        assert model.normalizer.clip
+        obs = dataclasses.replace(expected.observation, clip_observations=True)
+        expected = dataclasses.replace(expected, observation=obs)
+    assert model.config == expected, f"{path} was trained with another config"
 
 
 def test_committed_checkpoints_fit_the_size_budget():
     total = sum(
         p.stat().st_size
-        for name in ("dp", "dp_tactile")
+        for name in LADDER
         if LEARNED.get(name) is not None
         for p in LEARNED[name].checkpoint_dir.glob("*.pt")
     )

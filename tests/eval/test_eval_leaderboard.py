@@ -32,11 +32,23 @@ def copy_board(board, tmp_path):
     return d, path, json.loads(path.read_text())
 
 
+def write_result_as(d, doc, name, won, privileged=False):
+    """``doc`` as agent ``name``'s result with every episode won or lost."""
+    copy = json.loads(json.dumps(doc))
+    copy["agent"]["name"] = name
+    copy["agent"]["env_kwargs"] = {"obs_mode": "rgb_tactile", "privileged": privileged}
+    for r in copy["records"]:
+        r["success"] = won
+    for c in copy["table"]:
+        c["successes"], c["success_rate"] = c["n"] * won, float(won)
+    (d / "results" / f"{name}-ci.json").write_text(json.dumps(copy))
+
+
 def test_render(board):
     text = leaderboard.render(board).read_text()
     assert "## Protocol `ci` v1" in text
     assert "| Method / setting | Wipe O |" in text and "Probe O" in text
-    assert "| expert |" in text
+    assert "| expert (ref.) |" in text  # it reads the privileged state: a reference
     assert "Reference: the paper's real-robot results" in text and "0.80" in text
 
 
@@ -44,13 +56,7 @@ def test_render_marks_agents_not_significantly_worse_than_the_best(board, tmp_pa
     d, path, doc = copy_board(board, tmp_path)
     path.unlink()
     for name, won in (("winner", True), ("loser", False)):
-        copy = json.loads(json.dumps(doc))
-        copy["agent"]["name"] = name
-        for r in copy["records"]:
-            r["success"] = won
-        for c in copy["table"]:
-            c["successes"], c["success_rate"] = c["n"] * won, float(won)
-        (d / "results" / f"{name}-ci.json").write_text(json.dumps(copy))
+        write_result_as(d, doc, name, won)
     rows = {}  # the success table's row per agent (the provenance table repeats the names)
     for line in leaderboard.render(d).read_text().splitlines():
         if line.startswith(("| winner |", "| loser |")):
@@ -60,6 +66,18 @@ def test_render_marks_agents_not_significantly_worse_than_the_best(board, tmp_pa
     # a cell that only one agent ran is not marked.
     assert "| **1.00" in rows["| winner"] and "| **0.00" in rows["| loser"]
     assert "| not run |" in rows["| winner"] and "**not run**" not in rows["| winner"]
+
+
+def test_privileged_references_are_marked_and_take_no_part_in_the_bold(board, tmp_path):
+    """The expert solves every cell; a method that solves none is still the best method."""
+    d, _, doc = copy_board(board, tmp_path)
+    write_result_as(d, doc, "expert", True, privileged=True)
+    for name in ("method_a", "method_b"):
+        write_result_as(d, doc, name, False)
+    lines = leaderboard.render(d).read_text().splitlines()
+    expert = next(line for line in lines if line.startswith("| expert (ref.) | "))
+    method = next(line for line in lines if line.startswith("| method_a | "))
+    assert "| 1.00" in expert and "**" not in expert and "| **0.00" in method
 
 
 def test_runs_of_other_families_merge_into_the_row_a_joint_run_gives(board, tmp_path):

@@ -273,3 +273,17 @@ def test_the_paper_settings_leave_no_transfer_trace():
         assert "settings" not in content and "transfer" not in content
     item = P.build_work_list("ci").items[0]
     assert "transfer" not in item.to_dict() and P.WorkItem.from_dict(item.to_dict()) == item
+
+
+def test_the_tuning_protocol_covers_the_paper_cells_on_seeds_no_builtin_protocol_runs():
+    """Learned agents are tuned on docs/protocols/tuning.json, never on the paper's seeds."""
+    from pathlib import Path
+
+    from vtbench.eval.protocols import PROTOCOLS, build_work_list
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "protocols" / "tuning.json"
+    tuning = build_work_list(str(path))
+    assert {i.cell for i in tuning.items} == {i.cell for i in build_work_list("paper").items}
+    seeds = {i.seed for i in tuning.items}
+    for name in PROTOCOLS:
+        assert not seeds & {i.seed for i in build_work_list(name).items}, name

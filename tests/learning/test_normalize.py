@@ -45,7 +45,19 @@ def test_bounds_map_exactly_and_overshoot_is_clipped():
     assert np.all(norm.unnormalize(np.full(7, 1.0, np.float32)) == hi)
     # A sampler overshooting [-1, 1] never yields an action outside the demonstrations' range.
     assert np.all(norm.unnormalize(np.full(7, 1.7, np.float32)) == hi)
-    assert np.all(norm.normalize(hi + 1.0)[varying] == 1.0)
+    # Inputs beyond the training range stay beyond it unless clipping is asked for.
+    assert np.all(norm.normalize(hi + 1.0, clip=True)[varying] == 1.0)
+
+
+def test_observations_outside_the_training_range_are_not_clipped():
+    """A G-protocol state beyond the training range (a raised stand) must reach the policy as
+    such: the map is linear on both sides of the range, so two out-of-range inputs stay apart."""
+    train = np.array([[-0.188], [-0.094]])  # stand height below the TCP in Adjust's training set
+    norm = MinMaxNormalizer.fit(train)
+    raised = norm.normalize(np.array([[-0.075], [-0.055]]))
+    np.testing.assert_allclose(raised[:, 0], [1.0 + 2 * 0.019 / 0.094, 1.0 + 2 * 0.039 / 0.094])
+    assert raised[1, 0] > raised[0, 0] > 1.0
+    np.testing.assert_allclose(norm.select([0]).normalize(train), [[-1.0], [1.0]])
 
 
 def test_torch_tensors_and_stats_round_trip():

@@ -67,6 +67,11 @@ class PrivilegedLayout:
             raise unknown_name("privileged field", name, self._slices)
         return self._slices[name]
 
+    def columns(self, names) -> tuple[int, ...]:
+        """The flat-vector indices of fields ``names``, in the order named (an unknown name is
+        an error listing the layout's)."""
+        return tuple(i for name in names for i in range(*self.slice(name).indices(self.size)))
+
     def pack(self, **values) -> np.ndarray:
         """The flat vector (float64) of every field's value, in the declared order."""
         if values.keys() != self._slices.keys():

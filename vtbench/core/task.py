@@ -100,6 +100,11 @@ class Task:
     max_episode_steps: ClassVar[int] = 600
     # Named fields of ``obs["privileged"]``; the task's page lists every name.
     privileged_layout: ClassVar[PrivilegedLayout] = PrivilegedLayout()
+    # The fields of ``privileged_layout`` a camera could measure: poses and geometry of the
+    # object and tool, never physical parameters (mass, friction, strength), progress counters
+    # or an expert's own bookkeeping. The state-oracle agents read these instead of the image,
+    # which separates perceiving the object from imitating the expert.
+    observable_fields: ClassVar[tuple[str, ...]] = ()
     perturbation_body: ClassVar[str | None] = None  # body the P-protocol displacement moves
     # How set-points move between control steps: "hold" or "linear" (a ramp over the substeps);
     # see vtbench.sim.arena.PhysicsConfig. A task's expert is tuned for its choice.

@@ -14,14 +14,17 @@ One sample is anchored at a camera frame (control step t, a multiple of the came
   .., t + 20 (``ChunkedAgent`` executes ``chunk[i]`` at ``t + i / 15`` s, interpolated in between),
   shape (6, 7), with ``action_is_pad`` marking entries past the episode's end (holding the last
   action); Diffusion Policy's padding convention;
+* ``object_state`` (when ``state_columns`` is given): the chosen columns of the ``privileged``
+  stream (the task's observable object state, ``Task.observable_fields``) at the proprio steps,
+  shape (2, k), min-max normalised like proprio: the input of the state-oracle policies;
 * ``*_steps``: the control step of every entry, ``out_of_band`` / ``recovery`` labels at the 8
   tactile steps (when the dataset is labelled), and ``episode`` (index into ``dataset.files``).
 
 Before the episode start the earliest sample is repeated (the runtime's padding).
 
 Normalisation (``normalize=True``): actions and proprioception are mapped from their per-dimension
-[min, max] to [-1, 1] (a constant dimension maps to 0), tactile fields are standardised with
-per-channel (x, y, z) mean / std. The statistics are computed once over the *train* split and saved
+[min, max] to [-1, 1] (a constant dimension maps to 0; linearly, unclipped, beyond the range),
+tactile fields are standardised with per-channel (x, y, z) mean / std. The statistics are computed once over the *train* split and saved
 beside the data as ``norm_stats.json`` with a fingerprint of the episode files they came from;
 later datasets (any split) load that file instead of recomputing, and recompute only if the
 dataset's train files changed. ``stats_path`` points at another file (e.g. a training set's stats
@@ -48,6 +51,7 @@ from vtbench.learning.normalize import MinMaxNormalizer
 
 STATS_NAME = "norm_stats.json"
 STATS_VERSION = 1
+OBJECT_STATE_KEY = "object_state"  # the sample key of the observable object state
 
 
 def split_of(relpath: str, test_fraction: float) -> str:
@@ -82,7 +86,8 @@ def fingerprint(root: str | Path, files: list[Path]) -> str:
 def compute_stats(
     files: list[Path], tactile_keys=None, proprio_key: str = "proprio"
 ) -> dict[str, Any]:
-    """min/max of actions and proprio, per-channel mean/std of each tactile key (float64 sums).
+    """min/max of actions, proprio and (where recorded) the privileged vector, per-channel
+    mean/std of each tactile key (float64 sums).
 
     ``tactile_keys=None``: every ``tactile*`` stream the episodes hold, so that the statistics
     saved beside a dataset serve any later choice of keys."""
@@ -95,7 +100,9 @@ def compute_stats(
     counts: dict[str, int] = {}
     for path in files:
         with episode_file.EpisodeFile(path) as ef:
-            for key in ("action", proprio_key):
+            for key in ("action", proprio_key, "privileged"):
+                if key == "privileged" and not ef.has(key):
+                    continue
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
                 hi[key] = np.maximum(hi[key], x.max(0)) if key in hi else x.max(0)
@@ -113,6 +120,8 @@ def compute_stats(
         "action": {"min": lo["action"].tolist(), "max": hi["action"].tolist()},
         "proprio": {"min": lo[proprio_key].tolist(), "max": hi[proprio_key].tolist()},
     }
+    if "privileged" in lo:
+        stats["privileged"] = {"min": lo["privileged"].tolist(), "max": hi["privileged"].tolist()}
     for key in sums:
         mean = sums[key] / counts[key]
         var = np.maximum(sqs[key] / counts[key] - mean * mean, 0.0)
@@ -125,8 +134,10 @@ def load_or_compute_stats(
     test_fraction: float = 0.1,
     stats_path: str | Path | None = None,
     tactile_keys=("tactile_left", "tactile_right"),
+    privileged: bool = False,
 ) -> tuple[dict, str]:
-    """(stats, source) with source "loaded", "computed" or "given"."""
+    """(stats, source) with source "loaded", "computed" or "given"; ``privileged``: the caller
+    needs the privileged vector's statistics (a file written before they were kept is redone)."""
     if stats_path is not None:
         data = json.loads(Path(stats_path).read_text())
         return data["stats"], "given"
@@ -138,7 +149,8 @@ def load_or_compute_stats(
     fp = fingerprint(root, train)
     if path.exists():
         data = json.loads(path.read_text())
-        missing = sorted(set(tactile_keys) - set(data.get("stats", {})))
+        needed = {*tactile_keys, *(("privileged",) if privileged else ())}
+        missing = sorted(needed - set(data.get("stats", {})))
         if data.get("fingerprint") != fp or data.get("version") != STATS_VERSION:
             warnings.warn(
                 f"{path} was computed from other episode files; recomputing it", stacklevel=3
@@ -164,11 +176,19 @@ def load_or_compute_stats(
 
 
 class Normalizer:
-    """Applies (and inverts) the saved statistics (min-max: :class:`MinMaxNormalizer`)."""
+    """Applies (and inverts) the saved statistics (min-max: :class:`MinMaxNormalizer`).
 
-    def __init__(self, stats: dict[str, Any]):
+    ``clip_observations``: clip min-max inputs to the training range, as the learning core did
+    before observations were mapped linearly; only models trained that way ask for it, so that
+    their committed rows reproduce.
+    """
+
+    def __init__(self, stats: dict[str, Any], clip_observations: bool = False):
         self.stats = stats
-        self._mm = {key: MinMaxNormalizer.from_stats(stats[key]) for key in ("action", "proprio")}
+        self.clip = bool(clip_observations)
+        keys = [k for k in ("action", "proprio", "privileged") if k in stats]
+        self._mm = {key: MinMaxNormalizer.from_stats(stats[key]) for key in keys}
+        self._selected: dict[tuple, MinMaxNormalizer] = {}
         self._ms = {
             k: (
                 np.asarray(v["mean"], np.float32),
@@ -178,8 +198,22 @@ class Normalizer:
             if k.startswith("tactile")
         }
 
-    def minmax(self, key: str, x: np.ndarray) -> np.ndarray:
-        return self._mm[key].normalize(np.asarray(x, np.float32))
+    def minmax(self, key: str, x: np.ndarray, columns=None) -> np.ndarray:
+        """``x`` min-max normalised with ``key``'s statistics (of ``columns`` only, when given:
+        ``x`` then holds just those columns)."""
+        if key not in self._mm:
+            raise KeyError(
+                f"no min-max statistics of {key!r} (have {sorted(self._mm)}); statistics written "
+                f"before the privileged vector was kept are recomputed when a dataset asks for it"
+            )
+        if columns is None:
+            norm = self._mm[key]
+        else:
+            cols = tuple(int(c) for c in columns)
+            norm = self._selected.get((key, cols))
+            if norm is None:
+                norm = self._selected[(key, cols)] = self._mm[key].select(cols)
+        return norm.normalize(np.asarray(x, np.float32), clip=self.clip)
 
     def unminmax(self, key: str, y: np.ndarray) -> np.ndarray:
         return self._mm[key].unnormalize(np.asarray(y, np.float32))
@@ -233,6 +267,7 @@ class WindowDataset(Dataset):
         stats_path: str | Path | None = None,
         test_fraction: float = 0.1,
         failures: bool = False,
+        state_columns: tuple[int, ...] | None = None,
     ):
         self.root = Path(root)
         self.files = dataset_files(self.root, split, test_fraction, failures)
@@ -247,7 +282,10 @@ class WindowDataset(Dataset):
             "proprio": proprio_samples,
             "action": action_chunk,
         }
+        self.state_columns = None if state_columns is None else tuple(map(int, state_columns))
         streams = (*self.visual_keys, *self.tactile_keys, proprio_key, "action")
+        if self.state_columns is not None:
+            streams = (*streams, "privileged")
         self.episodes = [episode_file.load_episode(p, streams, state=False) for p in self.files]
         first = self.episodes[0].attrs
         self.control_hz = float(first["control_hz"])
@@ -265,12 +303,21 @@ class WindowDataset(Dataset):
                 raise ValueError(f"{ep.path}: camera period differs from the first episode's")
             self.lengths.append(ep.n_steps)
             self.samples.extend((i, t) for t in range(0, ep.n_steps, self.camera_every))
+            if self.state_columns is not None and "privileged" not in ep.streams:
+                raise ValueError(
+                    f"{ep.path} has no privileged stream; the object state is read from it "
+                    f"(collect with privileged=True, as vtbench data build does)"
+                )
         self.normalize = normalize
         self.stats, self.stats_source = None, None
         self.normalizer = None
         if normalize:
             self.stats, self.stats_source = load_or_compute_stats(
-                self.root, test_fraction, stats_path, self.tactile_keys
+                self.root,
+                test_fraction,
+                stats_path,
+                self.tactile_keys,
+                privileged=self.state_columns is not None,
             )
             self.normalizer = Normalizer(self.stats)
 
@@ -309,6 +356,11 @@ class WindowDataset(Dataset):
         if self.normalizer is not None:
             p = self.normalizer.minmax("proprio", p)
         out[self.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))
+        if self.state_columns is not None:
+            x = ep.streams["privileged"].at(psteps)[:, self.state_columns]
+            if self.normalizer is not None:
+                x = self.normalizer.minmax("privileged", x, self.state_columns)
+            out[OBJECT_STATE_KEY] = torch.from_numpy(np.ascontiguousarray(x, np.float32))
         asteps = self.steps("action", t, n)
         pad = asteps > n - 1
         a = ep.streams["action"].data[np.minimum(asteps, n - 1)]

@@ -292,6 +292,14 @@ def _columns_for(protocol: str, docs: list[dict]) -> list[str]:
     return cols
 
 
+PRIVILEGED_MARK = "(ref.)"
+
+
+def is_privileged(doc: dict[str, Any]) -> bool:
+    """Whether a result's agent read the privileged state: it asked the env for it."""
+    return bool((doc["agent"].get("env_kwargs") or {}).get("privileged"))
+
+
 def render(directory: str | Path | None = None) -> Path:
     """Writes ``<dir>/README.md`` from the committed results files."""
     d = Path(directory or default_dir())
@@ -320,6 +328,11 @@ def render(directory: str | Path | None = None) -> Path:
         "both ran, which share seeds; `vtbench leaderboard compare A B` prints the paired "
         "counts).",
         "",
+        f"{PRIVILEGED_MARK} marks a privileged reference: an agent that reads the task's "
+        "privileged state, which no real robot has (the scripted expert, or a state-oracle "
+        "policy that reads the object's pose and geometry in place of the image). References "
+        "are shown beside the methods but take no part in the bold comparison.",
+        "",
     ]
     if not order:
         lines += ["No results have been committed yet.", ""]
@@ -333,12 +346,12 @@ def render(directory: str | Path | None = None) -> Path:
             f"Protocol hash `{proto['hash']}`. {proto.get('description', '')}",
             "",
         ]
-        marked = not_worse_than_best(group)
+        marked = not_worse_than_best([doc for doc in group if not is_privileged(doc)])
         body = []
         for doc in group:
             cells = {c["column"]: c for c in doc["table"]}
             name = doc["agent"]["name"]
-            row = [name]
+            row = [f"{name} {PRIVILEGED_MARK}" if is_privileged(doc) else name]
             for col in cols:
                 c = cells.get(col)
                 text = success_text(c) if c is not None else "not run"

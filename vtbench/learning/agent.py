@@ -61,7 +61,10 @@ class LoadedPolicy:
         self.checkpoint = load_model_checkpoint(path)
         configs = self.checkpoint.configs
         try:
-            self.config = config_from_dict(DiffusionPolicyConfig, configs["policy"])
+            policy = json.loads(json.dumps(configs["policy"]))
+            # Checkpoints written before observations were mapped linearly clipped them.
+            policy["observation"].setdefault("clip_observations", True)
+            self.config = config_from_dict(DiffusionPolicyConfig, policy)
             self.shapes = config_from_dict(ObservationShapes, configs["shapes"])
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(
@@ -70,7 +73,28 @@ class LoadedPolicy:
         self.policy = DiffusionPolicy(self.config, self.shapes)
         self.policy.load_state_dict(self.checkpoint.state_dict)
         self.policy.eval().requires_grad_(False)
-        self.normalizer = Normalizer(self.checkpoint.normalizer)
+        self.normalizer = Normalizer(
+            self.checkpoint.normalizer, self.config.observation.clip_observations
+        )
+        self.state_columns = self.shapes.object_state_columns
+        if self.config.observation.object_state:
+            self._check_state_layout(path)
+
+    def _check_state_layout(self, path: Path) -> None:
+        """The object state is read by column; the task's layout today must give the columns the
+        model was trained on, or the model would read other fields without a word."""
+        from vtbench.core.registry import get_task
+
+        families = self.context.family
+        for fam in families if isinstance(families, tuple) else (families,):
+            layout = get_task(fam).privileged_layout
+            cols = layout.columns(self.shapes.object_state_fields)
+            if cols != tuple(self.state_columns):
+                raise CheckpointMismatchError(
+                    f"checkpoint {path} reads the object state {self.shapes.object_state_fields} "
+                    f"at privileged columns {list(self.state_columns)}; task {fam!r}'s layout "
+                    f"puts them at {list(cols)}: retrain it on the current layout"
+                )
 
     @property
     def context(self) -> TrainingContext:
@@ -100,6 +124,9 @@ class DiffusionPolicyAgent(ChunkedAgent):
     # Whether its tactile encoder reads any sensor's lattice (an implicit decoder's does); PCA and
     # lattice convolutions do not, so a transfer-sensor evaluation of them is refused.
     reads_other_lattices: ClassVar[bool] = False
+    # Reads state a real robot does not have (the task's object state): a reference row, marked
+    # as such on the leaderboard, like the expert.
+    privileged_reference: ClassVar[bool] = False
 
     def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
         obs = self.policy_config.observation
@@ -130,7 +157,14 @@ class DiffusionPolicyAgent(ChunkedAgent):
             )
         keys = dict.fromkeys(k for m in self.models.values() for k in m.config.observation.keys)
         self.features = tuple(keys)
-        self.env_kwargs = {"obs_mode": "rgb_tactile", "image_size": sizes.pop()}
+        # No camera key: the env need not render (the state-oracle agents).
+        images = any(m.config.observation.visual_keys for m in self.models.values())
+        self.env_kwargs = {
+            "obs_mode": "rgb_tactile" if images else "tactile",
+            "image_size": sizes.pop(),
+        }
+        if "privileged" in keys:
+            self.env_kwargs["privileged"] = True
         if inference_steps is not None:
             self.inference_steps = int(inference_steps)
         self.active: LoadedPolicy | None = None
@@ -203,7 +237,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
 
     def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
         m = self.active
-        batch = window_to_batch(window, m.config.observation, m.normalizer)
+        batch = window_to_batch(window, m.config.observation, m.normalizer, m.state_columns)
         gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
         chunk = m.policy.sample(batch, gen, self.inference_steps)[0].numpy()
         return m.normalizer.unnormalize_action(chunk).astype(np.float64)
@@ -251,6 +285,18 @@ class DiffusionPolicyAgent(ChunkedAgent):
             cfg = dataclasses.replace(cfg, seed=int(seed))
         torch.set_num_threads(cfg.threads)
         obs = pc.observation
+        state_fields, state_columns = (), None
+        if obs.object_state:
+            from vtbench.core.registry import get_task
+
+            task = get_task(family)
+            if not task.observable_fields:
+                raise ValueError(
+                    f"task {family!r} declares no observable_fields; agent {cls.name!r} reads "
+                    f"the object state from them"
+                )
+            state_fields = tuple(task.observable_fields)
+            state_columns = task.privileged_layout.columns(state_fields)
         kwargs = dict(
             visual_keys=obs.visual_keys,
             tactile_keys=obs.tactile_keys,
@@ -259,6 +305,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             tactile_frames=obs.tactile_frames,
             proprio_samples=obs.proprio_samples,
             action_chunk=pc.chunk,
+            state_columns=state_columns,
         )
         train_set = WindowDataset(data, "train", **kwargs)
         held_out = bool(dataset_files(data, "test"))
@@ -277,7 +324,16 @@ class DiffusionPolicyAgent(ChunkedAgent):
             if obs.tactile_keys
             else ObservationShapes.tactile,
             proprio_dim=int(first.streams[obs.proprio_key].data.shape[1]),
+            object_state_fields=state_fields,
+            object_state_columns=tuple(state_columns or ()),
         )
+        if state_columns is not None:
+            size = get_task(family).privileged_layout.size
+            if first.streams["privileged"].data.shape[1] != size:
+                raise ValueError(
+                    f"{data}'s privileged vectors have {first.streams['privileged'].data.shape[1]} "
+                    f"values; task {family!r}'s layout has {size}: rebuild the set"
+                )
         torch.manual_seed(cfg.seed)  # the initial weights
         policy = DiffusionPolicy(pc, shapes)
         policy.fit(tactile_fit_frames(train_set, cfg.seed))
@@ -337,6 +393,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             tactile_keys=obs.tactile_keys,
             proprio_key=obs.proprio_key,
             action_chunk=loaded.config.chunk,
+            state_columns=loaded.state_columns if obs.object_state else None,
         )
         cfg = config_from_dict(TrainConfig, loaded.checkpoint.configs["train"])
         idx = eval_indices(cfg, len(val))

@@ -9,7 +9,12 @@ interval. Two edge cases matter for the expert data:
   division by the zero range would blow up noise instead);
 * values at the bounds: ``min`` maps to exactly -1 and ``max`` to exactly +1, and the inverse
   clips its input to [-1, 1] first, so a sampler's overshoot never produces an action outside
-  what the demonstrations contained.
+  what the demonstrations contained;
+* values outside the training range: :meth:`MinMaxNormalizer.normalize` is a linear map that
+  does not clip (Diffusion Policy's reference normaliser), because an observation outside the
+  training range is what a generalisation protocol tests: clipping it (the stand of Adjust G
+  starts 2-4 cm above any training height) hands the policy a training-range input for a state
+  it has never seen. ``normalize(x, clip=True)`` clips, for models trained that way.
 
 The statistics are plain ``{"min": [...], "max": [...]}`` dicts (the format of the data layer's
 ``norm_stats.json``), so they travel as JSON inside checkpoints. Works on numpy arrays and torch
@@ -71,17 +76,25 @@ class MinMaxNormalizer:
     def dim(self) -> int:
         return self.low.size
 
-    def normalize(self, x):
-        """Raw values -> [-1, 1]; values outside the training range are clipped to it."""
-        return self._apply(x, self._normalize)
+    def normalize(self, x, clip: bool = False):
+        """Raw values -> [-1, 1] over the training range, linearly beyond it (``clip``: clipped)."""
+        return self._apply(x, self._normalize_clipped if clip else self._normalize)
 
     def unnormalize(self, y):
         """[-1, 1] -> raw values; the input is clipped to [-1, 1], constant dims give the constant."""
         return self._apply(y, self._unnormalize)
 
+    def select(self, columns) -> MinMaxNormalizer:
+        """The normaliser of a subset of the dimensions (e.g. chosen fields of a state vector)."""
+        idx = np.asarray(columns, int)
+        return MinMaxNormalizer(self.low[idx], self.high[idx])
+
     def _normalize(self, x: np.ndarray) -> np.ndarray:
         y = 2.0 * (x - self.low) / self._scale - 1.0
-        return np.where(self.constant, 0.0, y).clip(-1.0, 1.0)
+        return np.where(self.constant, 0.0, y)
+
+    def _normalize_clipped(self, x: np.ndarray) -> np.ndarray:
+        return self._normalize(x).clip(-1.0, 1.0)
 
     def _unnormalize(self, y: np.ndarray) -> np.ndarray:
         x = (y.clip(-1.0, 1.0) + 1.0) * 0.5 * self._scale + self.low

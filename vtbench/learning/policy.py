@@ -17,6 +17,9 @@ Inputs, as :class:`vtbench.data.torch_dataset.WindowDataset` yields them and
   frame by frame by a per-pad PCA (fitted once on the training set, RDP's 15 components) or a
   small learned conv;
 * ``proprio``: (B, 2, 10), min-max normalised; a shared MLP per sample;
+* ``object_state`` (state-oracle policies, ``ObservationConfig.object_state``): (B, 2, k), the
+  task's observable object state (``Task.observable_fields`` of the privileged vector) at the
+  proprio samples, min-max normalised; its own MLP per sample;
 * ``action``: (B, 6, 7) min-max normalised chunk and its padding mask (training only).
 """
 
@@ -29,6 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vtbench.data.torch_dataset import OBJECT_STATE_KEY
 from vtbench.learning.augment import center_crop, crop_size, random_crop
 from vtbench.learning.config import (
     DiffusionConfig,
@@ -63,10 +67,18 @@ class ObservationConfig:
     visual_frames: int = 2
     tactile_frames: int = 8
     proprio_samples: int = 2
+    # Read the task's observable object state (from the privileged vector) as an input: the
+    # state-oracle rungs, which replace the image by what a perfect camera would measure.
+    object_state: bool = False
+    # Clip min-max inputs to the training range (the core's behaviour before observations were
+    # mapped linearly); checkpoints that predate this field load with True.
+    clip_observations: bool = False
 
     @property
     def keys(self) -> tuple[str, ...]:
-        return (*self.visual_keys, *self.tactile_keys, self.proprio_key)
+        """The observation keys the runtime must provide."""
+        state = ("privileged",) if self.object_state else ()
+        return (*self.visual_keys, *self.tactile_keys, self.proprio_key, *state)
 
 
 @dataclass(frozen=True)
@@ -78,6 +90,7 @@ class DiffusionPolicyConfig:
     pca: PCAConfig = PCAConfig()
     tactile_conv: TactileConvConfig = TactileConvConfig()
     proprio: MLPConfig = MLPConfig()
+    object_state: MLPConfig = MLPConfig()
     unet: UNetConfig = UNetConfig()
     diffusion: DiffusionConfig = DiffusionConfig()
     action_dim: int = 7
@@ -91,6 +104,10 @@ class ObservationShapes:
     image_size: int = 96  # camera image side (square), before cropping
     tactile: tuple[int, ...] = (35, 20, 3)  # one pad's marker lattice (rows, cols, 3)
     proprio_dim: int = 10
+    # The privileged fields read as the object state, and their flat indices in the training
+    # data's privileged vector (the runtime checks the task's layout gives the same ones).
+    object_state_fields: tuple[str, ...] = ()
+    object_state_columns: tuple[int, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -117,10 +134,19 @@ class ObservationEncoder(nn.Module):
             }
         )
         self.proprio = ProprioMLP(shapes.proprio_dim, config.proprio)
+        self.state = None
+        if obs.object_state:
+            if not shapes.object_state_columns:
+                raise ValueError(
+                    "a policy that reads the object state needs its columns "
+                    "(ObservationShapes.object_state_columns; the task's observable_fields)"
+                )
+            self.state = ProprioMLP(len(shapes.object_state_columns), config.object_state)
+        state_dim = self.state.out_dim if self.state is not None else 0
         self.out_dim = (
             obs.visual_frames * sum(e.out_dim for e in self.images.values())
             + obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
-            + obs.proprio_samples * self.proprio.out_dim
+            + obs.proprio_samples * (self.proprio.out_dim + state_dim)
         )
 
     def fit(self, tactile_frames: dict[str, np.ndarray]) -> None:
@@ -141,6 +167,8 @@ class ObservationEncoder(nn.Module):
         for key, enc in self.tactile.items():
             feats.append(encode_frames(enc, batch[key], 3))
         feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))
+        if self.state is not None:
+            feats.append(encode_frames(self.state, batch[OBJECT_STATE_KEY], 1))
         return torch.cat(feats, dim=-1)
 
 
@@ -176,11 +204,17 @@ class DiffusionPolicy(nn.Module):
         return ddim_sample(self.unet, self.schedule, shape, cond, steps, generator)
 
 
-def window_to_batch(window: dict[str, np.ndarray], obs: ObservationConfig, normalizer) -> dict:
+def window_to_batch(
+    window: dict[str, np.ndarray],
+    obs: ObservationConfig,
+    normalizer,
+    state_columns: tuple[int, ...] = (),
+) -> dict:
     """A runtime window (``ObservationHistory.window()``) -> a batch of one, as training saw it.
 
     Camera frames (T, H, W, 3) uint8 -> (1, T, 3, H, W) in [0, 1]; tactile fields standardised;
-    proprio min-max normalised: the transforms of ``WindowDataset.__getitem__``, with the same
+    proprio (and the object state, ``state_columns`` of the privileged vector) min-max
+    normalised: the transforms of ``WindowDataset.__getitem__``, with the same
     :class:`vtbench.data.torch_dataset.Normalizer`.
     """
     out = {}
@@ -193,4 +227,8 @@ def window_to_batch(window: dict[str, np.ndarray], obs: ObservationConfig, norma
         out[key] = torch.from_numpy(np.ascontiguousarray(x))[None]
     p = normalizer.minmax("proprio", np.asarray(window[obs.proprio_key], np.float32))
     out[obs.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))[None]
+    if obs.object_state:
+        x = np.asarray(window["privileged"], np.float32)[:, list(state_columns)]
+        x = normalizer.minmax("privileged", x, state_columns)
+        out[OBJECT_STATE_KEY] = torch.from_numpy(np.ascontiguousarray(x))[None]
     return out
