@@ -293,3 +293,63 @@ def test_config_overrides_are_applied_and_unknown_fields_named():
     assert with_overrides(TINY, "policy", over).image.blocks == (1, 1, 1)
     with pytest.raises(ValueError, match="no field 'lrr'"):
         with_overrides(TinyAgent.train_config, "train", {"train.optim.lrr": 1.0})
+
+
+def tactile_batch(rng):
+    return {
+        "rgb_wrist": torch.rand(2, 2, 3, 32, 32),
+        "tactile_left": torch.from_numpy(rng.normal(size=(2, 8, 35, 20, 3)).astype(np.float32)),
+        "tactile_right": torch.from_numpy(rng.normal(size=(2, 8, 35, 20, 3)).astype(np.float32)),
+        "proprio": torch.rand(2, 2, 10),
+    }
+
+
+def fitted_policy(config, rng):
+    torch.manual_seed(0)
+    policy = DiffusionPolicy(config, ObservationShapes(image_size=32))
+    policy.fit({k: rng.normal(size=(64, 35, 20, 3)) for k in ("tactile_left", "tactile_right")})
+    return policy
+
+
+def test_tactile_held_at_its_training_mean_cuts_touch_from_the_plan():
+    """The diagnostic: held, a pressed pad no longer changes the chunk; observed, it does."""
+    rng = np.random.default_rng(0)
+    policy = fitted_policy(TINY, rng).eval()
+    batch = tactile_batch(rng)
+    pressed = {**batch, "tactile_left": batch["tactile_left"] + 3.0}
+
+    def plans():
+        return [policy.sample(b, torch.Generator().manual_seed(1)) for b in (batch, pressed)]
+
+    a, b = plans()
+    assert not torch.equal(a, b)
+    policy.encoder.hold_tactile_at_mean()
+    held, held_pressed = plans()
+    assert torch.equal(held, held_pressed) and not torch.equal(held, a)
+    conv = dataclasses.replace(
+        TINY, observation=dataclasses.replace(TINY.observation, tactile_encoder="conv")
+    )
+    with pytest.raises(ValueError, match="needs PCA encoders"):
+        fitted_policy(conv, rng).encoder.hold_tactile_at_mean()
+
+
+def test_tactile_dropout_replaces_whole_windows_by_the_mean_in_training_only():
+    rng = np.random.default_rng(0)
+    batch = tactile_batch(rng)
+    obs = TINY.observation
+    dropped = fitted_policy(
+        dataclasses.replace(TINY, observation=dataclasses.replace(obs, tactile_dropout=1.0)), rng
+    )
+    enc = dropped.encoder
+    in_training = enc.train()._tactile_features(batch, torch.Generator().manual_seed(0))
+    at_run_time = enc.eval()._tactile_features(batch, None)
+    enc.hold_tactile_at_mean()
+    held = enc._tactile_features(batch, None)
+    assert torch.equal(in_training, held) and not torch.equal(held, at_run_time)
+    half = dataclasses.replace(TINY, observation=dataclasses.replace(obs, tactile_dropout=0.5))
+    enc = fitted_policy(half, rng).encoder.train()
+    seen = {
+        bool((enc._tactile_features(batch, torch.Generator().manual_seed(s))[0] == 0).all())
+        for s in range(20)
+    }
+    assert seen == {True, False}  # some windows dropped, some kept

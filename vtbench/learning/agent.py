@@ -50,6 +50,7 @@ from vtbench.learning.policy import (
 from vtbench.learning.trainer import MODEL_NAME, TrainConfig, Trainer
 
 CHECKPOINT_SUFFIX = ".pt"
+TACTILE_INPUTS = ("observed", "mean")
 
 
 class LoadedPolicy:
@@ -128,7 +129,12 @@ class DiffusionPolicyAgent(ChunkedAgent):
     # as such on the leaderboard, like the expert.
     privileged_reference: ClassVar[bool] = False
 
-    def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        inference_steps: int | None = None,
+        tactile: str = "observed",
+    ):
         obs = self.policy_config.observation
         super().__init__(
             chunk_hz=15.0,
@@ -167,6 +173,14 @@ class DiffusionPolicyAgent(ChunkedAgent):
             self.env_kwargs["privileged"] = True
         if inference_steps is not None:
             self.inference_steps = int(inference_steps)
+        # Diagnostic option: "mean" holds the tactile features at their training mean at run
+        # time, which separates "uses the input" from "is misled by it".
+        if tactile not in TACTILE_INPUTS:
+            from vtbench.core.errors import unknown_name
+
+            raise unknown_name("tactile input", tactile, TACTILE_INPUTS)
+        for m in self.models.values():
+            m.policy.encoder.hold_tactile_at_mean(tactile == "mean")
         self.active: LoadedPolicy | None = None
 
     @property

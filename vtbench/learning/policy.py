@@ -70,6 +70,9 @@ class ObservationConfig:
     # Read the task's observable object state (from the privileged vector) as an input: the
     # state-oracle rungs, which replace the image by what a perfect camera would measure.
     object_state: bool = False
+    # Training only: the probability that a sample's whole tactile window is replaced by the
+    # features' training mean (history dropout against a shortcut through the tactile history).
+    tactile_dropout: float = 0.0
     # Clip min-max inputs to the training range (the core's behaviour before observations were
     # mapped linearly); checkpoints that predate this field load with True.
     clip_observations: bool = False
@@ -121,7 +124,12 @@ class ObservationEncoder(nn.Module):
             from vtbench.core.errors import unknown_name
 
             raise unknown_name("tactile encoder", obs.tactile_encoder, TACTILE_ENCODERS)
+        if obs.tactile_dropout and obs.tactile_encoder != "pca":
+            raise ValueError("tactile_dropout needs features of known training mean (pca)")
         self.obs = obs
+        # Run-time diagnostic: feed the tactile features' training mean instead of the observed
+        # window ("uses the input" against "is misled by it"); see hold_tactile_at_mean.
+        self.hold_tactile = False
         self.crop = crop_size(shapes.image_size, config.image.crop)
         self.images = nn.ModuleDict({k: ResNetEncoder(config.image) for k in obs.visual_keys})
         tactile_dim = int(np.prod(shapes.tactile))
@@ -164,12 +172,32 @@ class ObservationEncoder(nn.Module):
             x = batch[key]
             x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
             feats.append(encode_frames(enc, x, 3))
-        for key, enc in self.tactile.items():
-            feats.append(encode_frames(enc, batch[key], 3))
+        if self.tactile:
+            feats.append(self._tactile_features(batch, generator))
         feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))
         if self.state is not None:
             feats.append(encode_frames(self.state, batch[OBJECT_STATE_KEY], 1))
         return torch.cat(feats, dim=-1)
+
+
+    def _tactile_features(self, batch, generator) -> torch.Tensor:
+        """Every pad's frames encoded, (B, frames * pads * out_dim). A PCA feature's training
+        mean is 0 (it is centred on the training frames), which is what a held or dropped window
+        becomes."""
+        f = torch.cat([encode_frames(e, batch[k], 3) for k, e in self.tactile.items()], dim=-1)
+        if self.hold_tactile:
+            return torch.zeros_like(f)
+        p = self.obs.tactile_dropout
+        if self.training and p > 0:
+            keep = torch.rand(f.shape[0], 1, generator=generator) >= p
+            f = f * keep
+        return f
+
+    def hold_tactile_at_mean(self, hold: bool = True) -> None:
+        """Whether the tactile features are held at their training mean (PCA encoders only)."""
+        if hold and any(not isinstance(e, PCAEncoder) for e in self.tactile.values()):
+            raise ValueError("holding the tactile features at their mean needs PCA encoders")
+        self.hold_tactile = bool(hold)
 
 
 class DiffusionPolicy(nn.Module):
