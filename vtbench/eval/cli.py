@@ -138,6 +138,20 @@ def add_commands(sub) -> None:
     cmp.add_argument("--alpha", type=float, default=0.05, help="significance level")
     cmp.add_argument("--json", action="store_true", help="print JSON instead of Markdown")
     cmp.set_defaults(func=cmd_leaderboard_compare)
+    lad = lb_sub.add_parser(
+        "ladder",
+        parents=[common],
+        help="per family: the state / image rungs with and without touch, and where the gap lies",
+    )
+    lad.add_argument(
+        "--rungs",
+        required=True,
+        metavar="STATE,STATE_TOUCH,IMAGE,IMAGE_TOUCH",
+        help="the four agents (names of committed results, or results files / run dirs)",
+    )
+    lad.add_argument("--protocol", default="paper", help="protocol of committed results by name")
+    lad.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    lad.set_defaults(func=cmd_leaderboard_ladder)
 
 
 def cmd_evaluate(args) -> int:
@@ -486,6 +500,35 @@ def cmd_leaderboard_add(args) -> int:
     print(f"added {dest}")
     if not args.no_render:
         print(f"wrote {render(args.dir)}")
+    return 0
+
+
+def cmd_leaderboard_ladder(args) -> int:
+    from vtbench.eval.compare import resolve_results
+    from vtbench.eval.ladder import Rungs, ladder_markdown
+    from vtbench.eval.leaderboard import load_results
+
+    refs = [r for r in args.rungs.split(",") if r]
+    if len(refs) != 4:
+        return _error(f"--rungs needs four agents, got {len(refs)}: {args.rungs!r}")
+    docs, names = {}, []
+    for ref in refs:
+        try:
+            doc = load_results(resolve_results(ref, args.protocol, args.dir))
+        except FileNotFoundError as exc:  # a rung not evaluated yet shows as "not run"
+            print(f"note: {exc}", file=sys.stderr)
+            names.append(ref)
+            continue
+        names.append(doc["agent"]["name"])
+        docs[names[-1]] = doc
+    try:
+        expert = load_results(resolve_results("expert", args.protocol, args.dir))
+    except FileNotFoundError:
+        expert = None
+    text = ladder_markdown(docs, Rungs(*names), expert)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
     return 0
 
 

@@ -58,6 +58,19 @@ def add_commands(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
+    d = sub.add_parser(
+        "diagnose",
+        help="what a demonstration set's inputs reveal (copycat probe)",
+        description="copycat: held-out R^2 of linear probes predicting the previous and the "
+        "next action from proprio, the observable object state and the tactile PCA features "
+        "(vtbench/learning/diagnostics.py).",
+    )
+    d.add_argument("probe", choices=("copycat",))
+    d.add_argument("--task", required=True, help="task family")
+    d.add_argument("--data", default=None, help=f"dataset directory (default {DEFAULT_DATA})")
+    d.add_argument("--out", default=None, help="also write the rows as JSON here")
+    d.set_defaults(func=cmd_diagnose)
+
     c = sub.add_parser("components", help="learned components: list them, write their tables")
     c_sub = c.add_subparsers(dest="components_command", metavar="ACTION")
     c_sub.required = True
@@ -111,6 +124,22 @@ def cmd_train(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_diagnose(args) -> int:
+    from vtbench.learning.diagnostics import copycat_markdown, copycat_probe
+
+    data = Path(args.data or DEFAULT_DATA.format(family=args.task))
+    if not (data / "dataset.json").exists():
+        return _error(
+            f"{data} is not a dataset; build it with: vtbench data build --families {args.task}"
+        )
+    rows = copycat_probe(data, args.task)
+    print(copycat_markdown(rows))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
 
 

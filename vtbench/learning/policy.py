@@ -179,7 +179,6 @@ class ObservationEncoder(nn.Module):
             feats.append(encode_frames(self.state, batch[OBJECT_STATE_KEY], 1))
         return torch.cat(feats, dim=-1)
 
-
     def _tactile_features(self, batch, generator) -> torch.Tensor:
         """Every pad's frames encoded, (B, frames * pads * out_dim). A PCA feature's training
         mean is 0 (it is centred on the training frames), which is what a held or dropped window
