@@ -353,3 +353,16 @@ def test_tactile_dropout_replaces_whole_windows_by_the_mean_in_training_only():
         for s in range(20)
     }
     assert seen == {True, False}  # some windows dropped, some kept
+
+
+def test_a_tactile_bottleneck_narrows_the_window_and_still_carries_touch():
+    rng = np.random.default_rng(0)
+    narrow = dataclasses.replace(
+        TINY, observation=dataclasses.replace(TINY.observation, tactile_bottleneck=8)
+    )
+    wide, thin = fitted_policy(TINY, rng).eval(), fitted_policy(narrow, rng).eval()
+    assert wide.encoder.out_dim - thin.encoder.out_dim == 8 * 2 * 4 - 8  # 8 frames x 2 pads x 4
+    batch = tactile_batch(rng)
+    pressed = {**batch, "tactile_left": batch["tactile_left"] + 3.0}
+    a = thin.sample(batch, torch.Generator().manual_seed(1))
+    assert not torch.equal(a, thin.sample(pressed, torch.Generator().manual_seed(1)))

@@ -25,6 +25,7 @@ Inputs, as :class:`vtbench.data.torch_dataset.WindowDataset` yields them and
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +74,9 @@ class ObservationConfig:
     # Training only: the probability that a sample's whole tactile window is replaced by the
     # features' training mean (history dropout against a shortcut through the tactile history).
     tactile_dropout: float = 0.0
+    # Width of a learned bottleneck (an MLP, ``tactile_window`` config) over the whole tactile
+    # window's features before they join the condition; 0: the raw features join it.
+    tactile_bottleneck: int = 0
     # Clip min-max inputs to the training range (the core's behaviour before observations were
     # mapped linearly); checkpoints that predate this field load with True.
     clip_observations: bool = False
@@ -94,6 +98,7 @@ class DiffusionPolicyConfig:
     tactile_conv: TactileConvConfig = TactileConvConfig()
     proprio: MLPConfig = MLPConfig()
     object_state: MLPConfig = MLPConfig()
+    tactile_window: MLPConfig = MLPConfig()  # hidden widths of the bottleneck MLP
     unet: UNetConfig = UNetConfig()
     diffusion: DiffusionConfig = DiffusionConfig()
     action_dim: int = 7
@@ -142,6 +147,12 @@ class ObservationEncoder(nn.Module):
             }
         )
         self.proprio = ProprioMLP(shapes.proprio_dim, config.proprio)
+        tactile_dim = obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
+        self.tactile_window = None
+        if obs.tactile_bottleneck and self.tactile:
+            mlp = dataclasses.replace(config.tactile_window, out_dim=obs.tactile_bottleneck)
+            self.tactile_window = ProprioMLP(tactile_dim, mlp)
+            tactile_dim = obs.tactile_bottleneck
         self.state = None
         if obs.object_state:
             if not shapes.object_state_columns:
@@ -153,7 +164,7 @@ class ObservationEncoder(nn.Module):
         state_dim = self.state.out_dim if self.state is not None else 0
         self.out_dim = (
             obs.visual_frames * sum(e.out_dim for e in self.images.values())
-            + obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
+            + tactile_dim
             + obs.proprio_samples * (self.proprio.out_dim + state_dim)
         )
 
@@ -180,17 +191,15 @@ class ObservationEncoder(nn.Module):
         return torch.cat(feats, dim=-1)
 
     def _tactile_features(self, batch, generator) -> torch.Tensor:
-        """Every pad's frames encoded, (B, frames * pads * out_dim). A PCA feature's training
-        mean is 0 (it is centred on the training frames), which is what a held or dropped window
-        becomes."""
+        """Every pad's frames encoded, (B, frames * pads * out_dim), through the bottleneck when
+        there is one. A PCA feature's training mean is 0 (it is centred on the training frames),
+        which is what a held or dropped window becomes."""
         f = torch.cat([encode_frames(e, batch[k], 3) for k, e in self.tactile.items()], dim=-1)
         if self.hold_tactile:
-            return torch.zeros_like(f)
-        p = self.obs.tactile_dropout
-        if self.training and p > 0:
-            keep = torch.rand(f.shape[0], 1, generator=generator) >= p
-            f = f * keep
-        return f
+            f = torch.zeros_like(f)
+        elif self.training and self.obs.tactile_dropout > 0:
+            f = f * (torch.rand(f.shape[0], 1, generator=generator) >= self.obs.tactile_dropout)
+        return f if self.tactile_window is None else self.tactile_window(f)
 
     def hold_tactile_at_mean(self, hold: bool = True) -> None:
         """Whether the tactile features are held at their training mean (PCA encoders only)."""
