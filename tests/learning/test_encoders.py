@@ -71,6 +71,16 @@ def test_pca_matches_numpy_and_is_saved_in_the_state_dict():
         PCAEncoder(24, PCAConfig(components=3)).fit(fields[:3])
 
 
+def test_pca_without_whitening_keeps_the_spectrum():
+    rng = np.random.default_rng(0)
+    basis = rng.normal(size=(3, 24))
+    samples = (rng.normal(size=(500, 3)) * [3.0, 2.0, 1.0]) @ basis
+    pca = PCAEncoder(24, PCAConfig(components=3, whiten=False)).fit(samples)
+    z = pca(torch.from_numpy(samples).float()).numpy()
+    stds = z.std(0, ddof=1)
+    assert abs(stds[0] - 1.0) < 1e-3 and 0.55 < stds[1] < 0.8 and 0.25 < stds[2] < 0.45
+
+
 def test_marker_conv_and_proprio_mlp_shapes():
     conv = MarkerConvEncoder(TactileConvConfig(channels=(8, 16), out_dim=12))
     assert conv(torch.randn(5, 35, 20, 3)).shape == (5, 12)

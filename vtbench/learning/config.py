@@ -53,6 +53,10 @@ class PCAConfig:
     """Linear tactile features: PCA of one pad's flattened marker field (RDP: 15 components)."""
 
     components: int = 15
+    # Divide each component by its own training std (unit variance each), or all of them by the
+    # first one's, which keeps the spectrum: minor components, which hold mostly the markers'
+    # tracking noise when the pads are free, then stay small.
+    whiten: bool = True
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,8 @@ class PCAEncoder(nn.Module):
     Not trained by gradient: :meth:`fit` computes the mean and the principal axes from training
     samples once (numpy SVD, float64), and both are buffers, so they are saved in the state dict
     and restored with the checkpoint. Coordinates are divided by the per-component standard
-    deviation so each feature has unit variance on the training set.
+    deviation so each feature has unit variance on the training set (``whiten``), or all by
+    the first component's, which keeps their relative sizes.
     """
 
     def __init__(self, input_dim: int, config: PCAConfig = PCAConfig()):
@@ -141,7 +142,8 @@ class PCAEncoder(nn.Module):
         signs = np.sign(axes[np.arange(k), np.abs(axes).argmax(1)])
         self.mean.copy_(torch.from_numpy(mean))
         self.axes.copy_(torch.from_numpy(axes * signs[:, None]))
-        self.scale.copy_(torch.from_numpy(np.maximum(std, 1e-6)))
+        scale = std if self.config.whiten else np.full(k, std[0])
+        self.scale.copy_(torch.from_numpy(np.maximum(scale, 1e-6)))
         return self
 
     def forward(self, field: torch.Tensor) -> torch.Tensor:
