@@ -17,6 +17,9 @@ from vtbench.learning.policy import DiffusionPolicyConfig
 # All committed checkpoints of dp, dp_tactile, dp_state and dp_tactile_state together.
 COMMITTED_LIMIT_MB = 40.0
 LADDER = ("dp", "dp_tactile", "dp_state", "dp_tactile_state")
+# Observation fields added to the learning core after checkpoints were committed, and the value
+# those checkpoints were trained with (observations clipped, raw tactile features).
+LEGACY_OBSERVATION = {"clip_observations": True, "tactile_bottleneck": 0}
 
 
 def learned():
@@ -74,9 +77,10 @@ def test_committed_checkpoints_load_and_match_the_standard_recipe(name, path):
     assert model.checkpoint.storage_dtype == "float16"
     expected = cls.policy_config
     saved = model.checkpoint.configs["policy"]["observation"]
-    if "clip_observations" not in saved:  # trained before observations were mapped linearly
-        assert model.normalizer.clip
-        obs = dataclasses.replace(expected.observation, clip_observations=True)
+    legacy = {k: v for k, v in LEGACY_OBSERVATION.items() if k not in saved}
+    if legacy:  # trained before these fields existed: it runs as it was trained
+        assert model.normalizer.clip == legacy.get("clip_observations", False)
+        obs = dataclasses.replace(expected.observation, **legacy)
         expected = dataclasses.replace(expected, observation=obs)
     assert model.config == expected, f"{path} was trained with another config"
 
