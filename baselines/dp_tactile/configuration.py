@@ -12,8 +12,11 @@ fruit's x offset several times slower (held-out x RMSE 0.052 / 0.042 / 0.022 at 
 underfitting, not memorising) and grasped 0 of 40 paper episodes against 14 of 40. Dropping
 whole tactile windows in training (p = 0.5) did not help (x 0.029, 1 of 20 tuning episodes);
 through the bottleneck x is learned as fast as without touch (0.036 / 0.017 / 0.012) and the
-rung grasps 13 of 40 against 14 (McNemar p = 1.0). The committed ``dp_tactile`` checkpoints
-predate it (they load with ``tactile_bottleneck=0``, as they were trained).
+rung grasps 13 of 40 against 14 (McNemar p = 1.0). It costs peel some of what touch gives there:
+on the tuning protocol's Peel O and G the raw rung solved 15 of 45 episodes, the bottleneck rung
+6 (11 against 2 discordant, p = 0.02), and of all 50 tuning Peel episodes 9 against 23 ended
+`gouged`. The bottleneck's width is the next thing to measure. The committed ``dp_tactile`` checkpoints
+predate the bottleneck (they load with ``tactile_bottleneck=0``, as they were trained).
 """
 
 import dataclasses
