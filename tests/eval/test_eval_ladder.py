@@ -50,3 +50,20 @@ def test_the_table_lists_cells_failures_and_training_and_marks_missing_rungs():
     assert "| grasp | s | Grasp O 1/3 | dropped 2 | 10 steps, 1 min |" in text
     assert "| grasp | st | not run | | |" in text
     assert "- **grasp**: imitating the expert (best state rung 0.33)" in text
+
+
+def test_a_cell_the_pooled_test_hides_is_named():
+    """Touch helps in one cell and misleads in another: neither shows in the family's pool."""
+
+    def cells(o_wins, g_wins):
+        recs = records(o_wins)
+        for j, w in enumerate(g_wins):
+            recs[f"g{j}"] = {"key": f"g{j}", "task": "grasp", "setting": "G", "success": w}
+        return recs
+
+    plain = cells([False] * 10, [True] * 10)
+    touch = cells([True] * 10, [False] * 10)
+    recs = {"s": plain, "st": touch}
+    v = family_verdicts(recs, RUNGS)
+    assert "touch helps in Grasp O (state pathway)" in v
+    assert "touch misleads in Grasp G (state pathway)" in v

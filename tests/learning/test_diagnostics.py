@@ -30,4 +30,7 @@ def test_the_probe_scores_every_feature_set_for_both_targets(probe_dataset, tmp_
     z = 2  # the probe moves in z
     assert by[("previous", "proprio+state+tactile")][z] >= by[("previous", "proprio")][z] - 1e-3
     table = copycat_markdown(rows)
-    assert table.startswith("| target | features | R2 x |") and "| previous action | tactile |" in table
+    assert (
+        table.startswith("| target | features | R2 x |")
+        and "| previous action | tactile |" in table
+    )

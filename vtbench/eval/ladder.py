@@ -58,11 +58,25 @@ def paired_counts(a: dict[str, dict], b: dict[str, dict]) -> tuple[int, int, int
     return len(keys), only_a, only_b, mcnemar_exact(only_a, only_b)
 
 
-def _compare(a: dict, b: dict, better: str, worse: str) -> str | None:
-    n, only_a, only_b, p = paired_counts(a, b)
-    if not n or p >= ALPHA:
-        return None
-    return better if only_a > only_b else worse
+def _compare(a: dict, b: dict, better: str, worse: str | None) -> list[str]:
+    """``better`` / ``worse`` where ``a`` beats / loses to ``b`` significantly: over the family's
+    paired episodes, and in any single cell whose own test disagrees with the pooled verdict
+    (a cell can be hidden by the others)."""
+
+    def verdict(x: dict, y: dict) -> str | None:
+        n, only_a, only_b, p = paired_counts(x, y)
+        if not n or p >= ALPHA:
+            return None
+        return better if only_a > only_b else worse
+
+    pooled = verdict(a, b)
+    out = [pooled] if pooled else []
+    for cell in sorted({column_name(r["task"], r["setting"]) for r in a.values()}):
+        pick = {k: r for k, r in a.items() if column_name(r["task"], r["setting"]) == cell}
+        v = verdict(pick, {k: b[k] for k in pick if k in b})
+        if v and v != pooled:
+            out.append(f"{v} in {cell}")
+    return [v for v in out if v]
 
 
 def family_verdicts(recs: dict[str, dict[str, dict]], rungs: Rungs) -> list[str]:
@@ -73,21 +87,21 @@ def family_verdicts(recs: dict[str, dict[str, dict]], rungs: Rungs) -> list[str]
         best = max(sum(r["success"] for r in s.values()) / len(s) for s in states)
         if best < IMITATION_FLOOR:
             out.append(f"imitating the expert (best state rung {best:.2f})")
+    else:
+        out.append("state rungs not run")
     for state, image, label in (
         (rungs.state, rungs.image, "without touch"),
         (rungs.state_touch, rungs.image_touch, "with touch"),
     ):
         if recs.get(state) and recs.get(image):
-            v = _compare(recs[state], recs[image], "perceiving the object", None)
-            if v:
+            for v in _compare(recs[state], recs[image], "perceiving the object", None):
                 out.append(f"{v} ({label}: image rung below state rung)")
     for plain, touch, label in (
         (rungs.state, rungs.state_touch, "state"),
         (rungs.image, rungs.image_touch, "image"),
     ):
         if recs.get(plain) and recs.get(touch):
-            v = _compare(recs[touch], recs[plain], "touch helps", "touch misleads")
-            if v:
+            for v in _compare(recs[touch], recs[plain], "touch helps", "touch misleads"):
                 out.append(f"{v} ({label} pathway)")
     return out or ["no limit separated at 0.05"]
 
