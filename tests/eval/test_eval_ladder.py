@@ -67,3 +67,23 @@ def test_a_cell_the_pooled_test_hides_is_named():
     v = family_verdicts(recs, RUNGS)
     assert "touch helps in Grasp O (state pathway)" in v
     assert "touch misleads in Grasp G (state pathway)" in v
+
+
+def test_the_committed_ladder_table_is_what_the_committed_results_give():
+    from pathlib import Path
+
+    from vtbench.eval.leaderboard import load_results
+
+    board = Path(__file__).resolve().parents[2] / "leaderboard"
+    rungs = Rungs("dp_state", "dp_tactile_state", "dp", "dp_tactile")
+    docs = {
+        n: load_results(board / "results" / f"{n}-paper.json")
+        for n in rungs.names
+        if (board / "results" / f"{n}-paper.json").exists()
+    }
+    expert = load_results(board / "results" / "expert-paper.json")
+    committed = (board / "ladder.md").read_text()
+    assert committed == ladder_markdown(docs, rungs, expert) + "\n", (
+        "re-make it: vtbench leaderboard ladder --rungs dp_state,dp_tactile_state,dp,dp_tactile "
+        "--out leaderboard/ladder.md"
+    )
