@@ -65,8 +65,7 @@ def trained_state(state_data, tmp_path_factory):
 
 
 def probe_columns():
-    task = get_task("probe")
-    return task.privileged_layout.columns(task.observable_fields)
+    return get_task("probe").observable_columns()
 
 
 def test_the_training_sample_holds_the_observable_fields_normalised_from_the_privileged_stream(

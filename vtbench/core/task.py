@@ -114,6 +114,11 @@ class Task:
         self.config = config
 
     @classmethod
+    def observable_columns(cls) -> tuple[int, ...]:
+        """Where ``observable_fields`` lie in the privileged vector (flat indices, in order)."""
+        return cls.privileged_layout.columns(cls.observable_fields)
+
+    @classmethod
     def env_id(cls) -> str:
         return f"VT-{cls.name.capitalize()}-v{cls.version}"
 

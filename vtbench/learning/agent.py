@@ -21,6 +21,7 @@ Torch runs on one thread per process (evaluation workers are processes).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import shutil
@@ -62,7 +63,7 @@ class LoadedPolicy:
         self.checkpoint = load_model_checkpoint(path)
         configs = self.checkpoint.configs
         try:
-            policy = json.loads(json.dumps(configs["policy"]))
+            policy = copy.deepcopy(configs["policy"])
             # Checkpoints written before observations were mapped linearly clipped them.
             policy["observation"].setdefault("clip_observations", True)
             self.config = config_from_dict(DiffusionPolicyConfig, policy)
@@ -88,8 +89,7 @@ class LoadedPolicy:
 
         families = self.context.family
         for fam in families if isinstance(families, tuple) else (families,):
-            layout = get_task(fam).privileged_layout
-            cols = layout.columns(self.shapes.object_state_fields)
+            cols = get_task(fam).privileged_layout.columns(self.shapes.object_state_fields)
             if cols != tuple(self.state_columns):
                 raise CheckpointMismatchError(
                     f"checkpoint {path} reads the object state {self.shapes.object_state_fields} "
@@ -299,7 +299,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             cfg = dataclasses.replace(cfg, seed=int(seed))
         torch.set_num_threads(cfg.threads)
         obs = pc.observation
-        state_fields, state_columns = (), None
+        state_fields, state_columns, state_size = (), None, 0
         if obs.object_state:
             from vtbench.core.registry import get_task
 
@@ -310,7 +310,8 @@ class DiffusionPolicyAgent(ChunkedAgent):
                     f"the object state from them"
                 )
             state_fields = tuple(task.observable_fields)
-            state_columns = task.privileged_layout.columns(state_fields)
+            state_columns = task.observable_columns()
+            state_size = task.privileged_layout.size
         kwargs = dict(
             visual_keys=obs.visual_keys,
             tactile_keys=obs.tactile_keys,
@@ -341,13 +342,11 @@ class DiffusionPolicyAgent(ChunkedAgent):
             object_state_fields=state_fields,
             object_state_columns=tuple(state_columns or ()),
         )
-        if state_columns is not None:
-            size = get_task(family).privileged_layout.size
-            if first.streams["privileged"].data.shape[1] != size:
-                raise ValueError(
-                    f"{data}'s privileged vectors have {first.streams['privileged'].data.shape[1]} "
-                    f"values; task {family!r}'s layout has {size}: rebuild the set"
-                )
+        if state_columns is not None and first.streams["privileged"].data.shape[1] != state_size:
+            raise ValueError(
+                f"{data}'s privileged vectors have {first.streams['privileged'].data.shape[1]} "
+                f"values; task {family!r}'s layout has {state_size}: rebuild the set"
+            )
         torch.manual_seed(cfg.seed)  # the initial weights
         policy = DiffusionPolicy(pc, shapes)
         policy.fit(tactile_fit_frames(train_set, cfg.seed))

@@ -82,8 +82,7 @@ def copycat_probe(data: str | Path, family: str, seed: int = 0) -> list[dict[str
     from vtbench.core.registry import get_task
     from vtbench.learning.agent import tactile_fit_frames
 
-    task = get_task(family)
-    cols = task.privileged_layout.columns(task.observable_fields)
+    cols = get_task(family).observable_columns()
     kw = dict(visual_keys=(), tactile_keys=TACTILE_KEYS, state_columns=cols)
     train = WindowDataset(data, "train", **kw)
     if not dataset_files(data, "test"):

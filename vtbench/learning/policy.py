@@ -147,12 +147,12 @@ class ObservationEncoder(nn.Module):
             }
         )
         self.proprio = ProprioMLP(shapes.proprio_dim, config.proprio)
-        tactile_dim = obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
+        window_dim = obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
         self.tactile_window = None
         if obs.tactile_bottleneck and self.tactile:
             mlp = dataclasses.replace(config.tactile_window, out_dim=obs.tactile_bottleneck)
-            self.tactile_window = ProprioMLP(tactile_dim, mlp)
-            tactile_dim = obs.tactile_bottleneck
+            self.tactile_window = ProprioMLP(window_dim, mlp)
+            window_dim = obs.tactile_bottleneck
         self.state = None
         if obs.object_state:
             if not shapes.object_state_columns:
@@ -164,7 +164,7 @@ class ObservationEncoder(nn.Module):
         state_dim = self.state.out_dim if self.state is not None else 0
         self.out_dim = (
             obs.visual_frames * sum(e.out_dim for e in self.images.values())
-            + tactile_dim
+            + window_dim
             + obs.proprio_samples * (self.proprio.out_dim + state_dim)
         )
 
