@@ -67,3 +67,23 @@ def test_recipe_errors_name_what_is_wrong(tmp_path):
         load_recipe("no_such_recipe")
     with pytest.raises(Exception, match="probe"):
         load_recipe(write(tmp_path, RECIPE)).settings("wipe")
+
+
+def test_a_build_keeps_the_families_a_concurrent_build_wrote(tmp_path, monkeypatch):
+    """Two ``vtbench data build --families X`` jobs on one root both land in its manifest."""
+    import vtbench.data.build as build_module
+
+    recipe = load_recipe(write(tmp_path, RECIPE))
+    root = tmp_path / "sets"
+    build_family = build_module.build_family
+
+    def beside_another_build(*args, **kwargs):
+        manifest = build_family(*args, **kwargs)
+        # Another job finishes its family while this one collects.
+        (root / "manifest.json").write_text(json.dumps({"families": {"other": {"episodes": 5}}}))
+        return manifest
+
+    monkeypatch.setattr(build_module, "build_family", beside_another_build)
+    top = build(recipe, root=root, progress=False)
+    assert set(top["families"]) == {"other", "probe"}
+    assert json.loads((root / "manifest.json").read_text()) == top

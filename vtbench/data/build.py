@@ -203,16 +203,18 @@ def build(
         recipe.settings(fam)  # unknown families fail before any work
     root.mkdir(parents=True, exist_ok=True)
     top_path = root / MANIFEST_NAME
-    top = json.loads(top_path.read_text()) if top_path.exists() else {}
-    top = {
-        "format": MANIFEST_FORMAT,
-        "recipe": recipe.to_dict(),
-        "families": dict(top.get("families", {})),
-    }
+    top: dict[str, Any] = {}
     for fam in families:
         t0 = time.perf_counter()
         manifest = build_family(recipe, fam, root, workers, progress)
         path = root / fam / MANIFEST_NAME
+        # Re-read just before writing: builds of other families may run beside this one.
+        previous = json.loads(top_path.read_text()) if top_path.exists() else {}
+        top = {
+            "format": MANIFEST_FORMAT,
+            "recipe": recipe.to_dict(),
+            "families": dict(previous.get("families", {})),
+        }
         top["families"][fam] = {
             "manifest_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "recipe_sha256": manifest["recipe"]["sha256"],
