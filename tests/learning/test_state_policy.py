@@ -17,7 +17,7 @@ from vtbench.core.registry import get_task
 from vtbench.data.episode_file import load_episode
 from vtbench.data.torch_dataset import OBJECT_STATE_KEY, WindowDataset
 from vtbench.learning.agent import DiffusionPolicyAgent
-from vtbench.learning.config import MLPConfig, PCAConfig, UNetConfig
+from vtbench.learning.config import ImageEncoderConfig, MLPConfig, PCAConfig, UNetConfig
 from vtbench.learning.policy import (
     DiffusionPolicy,
     DiffusionPolicyConfig,
@@ -154,3 +154,65 @@ def test_training_on_a_task_without_observable_fields_is_refused(state_data, mon
     monkeypatch.setattr(get_task("probe"), "observable_fields", ())
     with pytest.raises(ValueError, match="declares no observable_fields"):
         TinyStateAgent.train("probe", state_data, tmp_path / "x", progress=False)
+
+
+TINY_AUX = dataclasses.replace(
+    TINY_STATE,
+    observation=ObservationConfig(visual_keys=("rgb_wrist",), object_state_aux=1.0),
+    image=ImageEncoderConfig(width=8, blocks=(1,), keypoints=4, out_dim=8, image_size=32),
+)
+
+
+class TinyAuxAgent(DiffusionPolicyAgent):
+    name = "tiny_aux"
+    policy_config = TINY_AUX
+    train_config = TinyStateAgent.train_config
+
+
+def test_the_object_state_auxiliary_loss_reaches_the_image_encoder():
+    """The mechanism: the regression's gradient shapes the image features (and only there)."""
+    cols = probe_columns()
+    shapes = ObservationShapes(image_size=32, object_state_columns=cols)
+    torch.manual_seed(0)
+    policy = DiffusionPolicy(TINY_AUX, shapes)
+    batch = {
+        "rgb_wrist": torch.rand(4, 2, 3, 32, 32),
+        "proprio": torch.rand(4, 2, 10),
+        OBJECT_STATE_KEY: torch.rand(4, 2, len(cols)) * 2 - 1,
+        "action": torch.rand(4, 6, 7) * 2 - 1,
+    }
+    losses = policy.loss(batch, torch.Generator().manual_seed(0))
+    assert set(losses) == {"loss", "diffusion", "object_state"}
+    torch.testing.assert_close(losses["loss"], losses["diffusion"] + losses["object_state"])
+    losses["object_state"].backward()
+    stem = policy.encoder.images["rgb_wrist"].stem[0].weight.grad
+    assert stem is not None and stem.abs().sum() > 0
+    assert all(p.grad is None for p in policy.unet.parameters())
+    plain = DiffusionPolicy(
+        dataclasses.replace(TINY_AUX, observation=ObservationConfig(visual_keys=("rgb_wrist",))),
+        shapes,
+    )
+    assert isinstance(plain.loss(batch, torch.Generator().manual_seed(0)), torch.Tensor)
+    with pytest.raises(ValueError, match="no camera"):
+        no_camera = ObservationConfig(visual_keys=(), object_state_aux=1.0)
+        DiffusionPolicy(dataclasses.replace(TINY_AUX, observation=no_camera), shapes)
+
+
+def test_an_agent_trained_with_the_auxiliary_loss_acts_from_the_camera_alone(state_data, tmp_path):
+    """The state is a training target only: the agent asks the env for no privileged vector."""
+    with pytest.warns(UserWarning, match="no held-out"):
+        summary = TinyAuxAgent.train("probe", state_data, tmp_path, progress=False)
+    header, *rows = (tmp_path / "loss.csv").read_text().splitlines()
+    assert header == "step,loss,diffusion,object_state" and len(rows) == 10
+    assert set(summary["final_loss_terms"]) == {"diffusion", "object_state"}
+    agent = TinyAuxAgent(checkpoint=tmp_path / "model.pt")
+    assert "privileged" not in agent.features
+    assert not agent.env_kwargs.get("privileged")
+    model = agent.models["probe"]
+    assert model.shapes.object_state_columns == probe_columns()
+    env = gym.make("VT-Probe-v0", **agent.env_kwargs)
+    obs, _ = env.reset(seed=3)
+    agent.reset(episode_spec(env), 3)
+    assert "privileged" not in obs
+    assert env.action_space.contains(agent.act(obs))
+    env.close()

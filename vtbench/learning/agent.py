@@ -300,7 +300,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
         torch.set_num_threads(cfg.threads)
         obs = pc.observation
         state_fields, state_columns, state_size = (), None, 0
-        if obs.object_state:
+        if obs.reads_object_state:
             from vtbench.core.registry import get_task
 
             task = get_task(family)

@@ -71,6 +71,11 @@ class ObservationConfig:
     # Read the task's observable object state (from the privileged vector) as an input: the
     # state-oracle rungs, which replace the image by what a perfect camera would measure.
     object_state: bool = False
+    # Training only: weight of an auxiliary loss that regresses the observable object state of
+    # each camera frame from that frame's image features (a linear head). The state is read
+    # from the recorded privileged stream in training; at run time the policy sees the images
+    # alone, so it asks the env for nothing more than a camera policy does.
+    object_state_aux: float = 0.0
     # Training only: the probability that a sample's whole tactile window is replaced by the
     # features' training mean (history dropout against a shortcut through the tactile history).
     tactile_dropout: float = 0.0
@@ -80,6 +85,11 @@ class ObservationConfig:
     # Clip min-max inputs to the training range (the core's behaviour before observations were
     # mapped linearly); checkpoints that predate this field load with True.
     clip_observations: bool = False
+
+    @property
+    def reads_object_state(self) -> bool:
+        """Whether training windows carry the object state (as an input or as a target)."""
+        return self.object_state or self.object_state_aux > 0
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -154,13 +164,22 @@ class ObservationEncoder(nn.Module):
             self.tactile_window = ProprioMLP(window_dim, mlp)
             window_dim = obs.tactile_bottleneck
         self.state = None
+        if obs.reads_object_state and not shapes.object_state_columns:
+            raise ValueError(
+                "a policy that reads the object state needs its columns "
+                "(ObservationShapes.object_state_columns; the task's observable_fields)"
+            )
         if obs.object_state:
-            if not shapes.object_state_columns:
-                raise ValueError(
-                    "a policy that reads the object state needs its columns "
-                    "(ObservationShapes.object_state_columns; the task's observable_fields)"
-                )
             self.state = ProprioMLP(len(shapes.object_state_columns), config.object_state)
+        if obs.object_state_aux > 0 and not self.images:
+            raise ValueError("object_state_aux regresses the object state from images: no camera")
+        self.state_heads = nn.ModuleDict(
+            {
+                k: nn.Linear(e.out_dim, len(shapes.object_state_columns))
+                for k, e in self.images.items()
+                if obs.object_state_aux > 0
+            }
+        )
         state_dim = self.state.out_dim if self.state is not None else 0
         self.out_dim = (
             obs.visual_frames * sum(e.out_dim for e in self.images.values())
@@ -178,17 +197,32 @@ class ObservationEncoder(nn.Module):
         self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
     ) -> torch.Tensor:
         """Random crops when ``self.training`` (seeded by ``generator``), centre crops otherwise."""
-        feats = []
+        return self.encode(batch, generator)[0]
+
+    def encode(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The condition vector, and every camera's per-frame features (B, frames, out_dim)."""
+        feats, images = [], {}
         for key, enc in self.images.items():
             x = batch[key]
             x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
-            feats.append(encode_frames(enc, x, 3))
+            images[key] = enc(x.reshape(-1, *x.shape[2:])).reshape(*x.shape[:2], -1)
+            feats.append(images[key].flatten(1))
         if self.tactile:
             feats.append(self._tactile_features(batch, generator))
         feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))
         if self.state is not None:
             feats.append(encode_frames(self.state, batch[OBJECT_STATE_KEY], 1))
-        return torch.cat(feats, dim=-1)
+        return torch.cat(feats, dim=-1), images
+
+    def object_state_loss(
+        self, images: dict[str, torch.Tensor], state: torch.Tensor
+    ) -> torch.Tensor:
+        """Mean squared error of every camera's per-frame object-state regression; ``state`` is
+        the normalised object state at the camera frames (B, frames, k)."""
+        errors = [((head(images[k]) - state) ** 2).mean() for k, head in self.state_heads.items()]
+        return torch.stack(errors).mean()
 
     def _tactile_features(self, batch, generator) -> torch.Tensor:
         """Every pad's frames encoded, (B, frames * pads * out_dim), through the bottleneck when
@@ -221,10 +255,19 @@ class DiffusionPolicy(nn.Module):
     def fit(self, tactile_frames: dict[str, np.ndarray]) -> None:
         self.encoder.fit(tactile_frames)
 
-    def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator) -> torch.Tensor:
-        cond = self.encoder(batch, generator)
+    def loss(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator
+    ) -> torch.Tensor | dict[str, torch.Tensor]:
+        """The DDPM loss; with ``object_state_aux``, a dict of it, the auxiliary regression
+        (``object_state``) and their weighted sum (``loss``, the one minimised)."""
+        cond, images = self.encoder.encode(batch, generator)
         mask = ~batch["action_is_pad"] if "action_is_pad" in batch else None
-        return ddpm_loss(self.unet, self.schedule, batch["action"], cond, mask, generator)
+        diffusion = ddpm_loss(self.unet, self.schedule, batch["action"], cond, mask, generator)
+        if not self.encoder.state_heads:
+            return diffusion
+        aux = self.encoder.object_state_loss(images, batch[OBJECT_STATE_KEY])
+        weight = self.config.observation.object_state_aux
+        return {"loss": diffusion + weight * aux, "diffusion": diffusion, "object_state": aux}
 
     @torch.no_grad()
     def sample(

@@ -13,7 +13,8 @@ for inference. What it measures on held-out samples is a :class:`HeldOutMetric`;
   model checkpoint (:func:`vtbench.agents.checkpoint.save_model_checkpoint`, float16 by default),
   written with it. Both atomically, with sha256 sidecars, so a kill loses at most the last
   interval;
-* ``loss.csv`` / ``loss.png``: the training loss per step (and its running mean);
+* ``loss.csv`` / ``loss.png``: the training loss per step (and its running mean), with a column
+  for every other entry of a dict loss (an auxiliary term's value, unweighted);
 * ``eval.csv``: every ``eval_every`` steps, the metric of the EMA model on held-out samples, per
   dimension, beside the reference it should fall clearly below. For :class:`ActionError`: the
   RMSE of the first action of the sampled chunk against the demonstrated one, in the env's action
@@ -130,6 +131,8 @@ class Trainer:
         self.ema = EMA(policy, config.ema)
         self.step = 0
         self.losses: list[float] = []
+        # The other entries of a dict loss (e.g. an auxiliary term), per step.
+        self.loss_terms: dict[str, list[float]] = {}
         self.evals: list[dict[str, Any]] = []
         self.seconds = 0.0
         self.metric = metric if metric is not None else ActionError(train_set)
@@ -148,6 +151,7 @@ class Trainer:
             "step": self.step,
             "ema_steps": self.ema.steps,
             "losses": self.losses,
+            "loss_terms": self.loss_terms,
             "evals": self.evals,
             "seconds": self.seconds,
             "config": config_to_dict(self.config),
@@ -194,6 +198,7 @@ class Trainer:
         self.scheduler.load_state_dict(state["scheduler"])
         self.step, self.ema.steps = int(meta["step"]), int(meta["ema_steps"])
         self.losses, self.evals = list(meta["losses"]), list(meta["evals"])
+        self.loss_terms = {k: list(v) for k, v in meta.get("loss_terms", {}).items()}
         self.seconds = float(meta["seconds"])
         return True
 
@@ -205,6 +210,9 @@ class Trainer:
         self.policy.train()
         loss = self.policy.loss(batch, step_generator(cfg.seed, self.step))
         if isinstance(loss, dict):
+            for key, term in loss.items():
+                if key != "loss":
+                    self.loss_terms.setdefault(key, []).append(float(term.detach()))
             loss = loss["loss"]
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -273,9 +281,13 @@ class Trainer:
             "train_seconds": round(self.seconds, 1),
             "steps_per_second": round(self.step / self.seconds, 3) if self.seconds else None,
             "final_loss": float(np.mean(self.losses[-100:])) if self.losses else None,
+            **({"final_loss_terms": self._final_terms()} if self.loss_terms else {}),
             "eval": self.evals[-1] if self.evals else None,
             "model": str(self.out / MODEL_NAME),
         }
+
+    def _final_terms(self) -> dict[str, float]:
+        return {k: float(np.mean(v[-100:])) for k, v in self.loss_terms.items()}
 
     # -- held-out error ----------------------------------------------------------------------
     def evaluate(self) -> dict[str, Any]:
@@ -295,7 +307,11 @@ class Trainer:
     def write_curves(self) -> None:
         from vtbench.atomic import write_bytes_atomic
 
-        lines = ["step,loss"] + [f"{i + 1},{v:.6g}" for i, v in enumerate(self.losses)]
+        terms = list(self.loss_terms.values())
+        lines = [",".join(["step", "loss", *self.loss_terms])] + [
+            ",".join([str(i + 1), *(f"{t[i]:.6g}" for t in (self.losses, *terms))])
+            for i in range(len(self.losses))
+        ]
         write_bytes_atomic(self.out / "loss.csv", ("\n".join(lines) + "\n").encode())
         m = self.metric
         rows = [f"step,dim,{m.value_key},{m.reference_key}"]
