@@ -34,3 +34,42 @@ def test_the_probe_scores_every_feature_set_for_both_targets(probe_dataset, tmp_
         table.startswith("| target | features | R2 x |")
         and "| previous action | tactile |" in table
     )
+
+
+def test_the_perception_probe_scores_a_camera_policy_per_object_state_column(
+    probe_dataset, tmp_path
+):
+    import shutil
+
+    from vtbench.learning.agent import DiffusionPolicyAgent
+    from vtbench.learning.config import ImageEncoderConfig, MLPConfig, UNetConfig
+    from vtbench.learning.diagnostics import PERCEPTION_SETS, perception_markdown, perception_probe
+    from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig
+    from vtbench.learning.trainer import TrainConfig
+
+    class TinyCamera(DiffusionPolicyAgent):
+        name = "tiny_camera"
+        policy_config = DiffusionPolicyConfig(
+            observation=ObservationConfig(visual_keys=("rgb_wrist",)),
+            image=ImageEncoderConfig(width=8, blocks=(1,), keypoints=4, out_dim=8, image_size=32),
+            proprio=MLPConfig(hidden=(16,), out_dim=8),
+            unet=UNetConfig(down_dims=(16, 32), step_embed_dim=16),
+        )
+        train_config = TrainConfig(steps=4, batch_size=8, checkpoint_every=4, eval_every=4)
+
+    root = tmp_path / "probe"
+    shutil.copytree(probe_dataset, root)
+    (root / "norm_stats.json").unlink(missing_ok=True)
+    with pytest.warns(UserWarning, match="no held-out"):
+        TinyCamera.train("probe", root, tmp_path / "run", progress=False)
+    result = perception_probe(root, "probe", tmp_path / "run" / "model.pt", limit=200)
+    assert result["columns"] == [
+        *(f"indenter_pos[{i}]" for i in range(3)),
+        *(f"indenter_quat[{i}]" for i in range(4)),
+        "half_height",
+    ]
+    assert set(result["r2"]) == set(result["rmse"]) == set(PERCEPTION_SETS)
+    z = 2  # the indenter moves in z; on training windows more features never fit worse
+    assert result["r2"]["image+proprio"][z] >= result["r2"]["proprio"][z] - 1e-3
+    assert result["rmse"]["image+proprio"][z] <= result["spread"][z] + 1e-9
+    assert perception_markdown(result).startswith("| object state | spread | R2 proprio |")

@@ -60,13 +60,16 @@ def add_commands(sub) -> None:
 
     d = sub.add_parser(
         "diagnose",
-        help="what a demonstration set's inputs reveal (copycat probe)",
+        help="what a demonstration set's inputs reveal (copycat, perception probes)",
         description="copycat: held-out R^2 of linear probes predicting the previous and the "
-        "next action from proprio, the observable object state and the tactile PCA features "
+        "next action from proprio, the observable object state and the tactile PCA features. "
+        "perception: held-out R^2 of linear probes predicting the observable object state from "
+        "a trained camera policy's image features (--checkpoint), from proprio and from both "
         "(vtbench/learning/diagnostics.py).",
     )
-    d.add_argument("probe", choices=("copycat",))
+    d.add_argument("probe", choices=("copycat", "perception"))
     d.add_argument("--task", required=True, help="task family")
+    d.add_argument("--checkpoint", default=None, help="the camera policy (perception probe)")
     d.add_argument("--data", default=None, help=f"dataset directory (default {DEFAULT_DATA})")
     d.add_argument("--out", default=None, help="also write the rows as JSON here")
     d.set_defaults(func=cmd_diagnose)
@@ -128,15 +131,24 @@ def cmd_train(args) -> int:
 
 
 def cmd_diagnose(args) -> int:
-    from vtbench.learning.diagnostics import copycat_markdown, copycat_probe
+    from vtbench.learning import diagnostics
 
     data = Path(args.data or DEFAULT_DATA.format(family=args.task))
     if not (data / "dataset.json").exists():
         return _error(
             f"{data} is not a dataset; build it with: vtbench data build --families {args.task}"
         )
-    rows = copycat_probe(data, args.task)
-    print(copycat_markdown(rows))
+    if args.probe == "perception":
+        if args.checkpoint is None:
+            return _error("the perception probe needs --checkpoint MODEL.pt (a camera policy)")
+        try:
+            rows = diagnostics.perception_probe(data, args.task, args.checkpoint)
+        except (FileNotFoundError, ValueError) as exc:
+            return _error(str(exc))
+        print(diagnostics.perception_markdown(rows))
+    else:
+        rows = diagnostics.copycat_probe(data, args.task)
+        print(diagnostics.copycat_markdown(rows))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")

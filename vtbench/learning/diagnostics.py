@@ -1,4 +1,4 @@
-"""What a policy's inputs reveal about the demonstrations: the copycat probe.
+"""What a policy's inputs reveal about the demonstrations: the copycat and perception probes.
 
 Imitation from observation histories has a known failure (Wen et al., NeurIPS 2020, "Fighting
 Copycat Agents in Behavioral Cloning from Observation Histories"): when the expert's actions are
@@ -15,10 +15,19 @@ samples), the task's observable object state, and both pads' tactile features (t
 PCA, fitted the same way, over the window's 8 frames). Touch that adds more R^2 for the previous
 action than for the next one carries a shortcut to copy; touch that adds little to either is not
 what a policy leans on. The probe is linear, so it bounds from below what a network can extract.
+
+:func:`perception_probe` asks whether a trained camera policy's image encoder sees the object:
+ridge regressions from the features of the window's current camera frame (the trained encoder,
+centre crop, as at run time) to the task's observable object state at that frame, fitted on the
+training windows and scored on the held-out ones, beside the same probe from proprio alone (the
+arm's pose already tells much of where the object is, since the demonstrations go to it). An
+image pathway that adds little above proprio has not localised the object, whatever its action
+error says.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -62,16 +71,21 @@ def _features(w: dict[str, np.ndarray], name: str) -> np.ndarray:
     return np.concatenate([w[part] for part in name.split("+")], axis=1)
 
 
-def ridge_r2(x_train, y_train, x_test, y_test, penalty: float = RIDGE) -> np.ndarray:
-    """Held-out R^2 per target column of a ridge fit on standardised features (NaN where the
-    held-out target is constant)."""
+def ridge_predict(x_train, y_train, x_test, penalty: float = RIDGE) -> np.ndarray:
+    """A ridge fit on standardised features, applied to ``x_test``."""
     mu, sd = x_train.mean(0), x_train.std(0)
     sd = np.where(sd < 1e-9, 1.0, sd)
     a, b = (x_train - mu) / sd, (x_test - mu) / sd
     ym = y_train.mean(0)
     gram = a.T @ a + penalty * len(a) * np.eye(a.shape[1])
     coef = np.linalg.solve(gram, a.T @ (y_train - ym))
-    pred = b @ coef + ym
+    return b @ coef + ym
+
+
+def ridge_r2(x_train, y_train, x_test, y_test, penalty: float = RIDGE) -> np.ndarray:
+    """Held-out R^2 per target column of a ridge fit on standardised features (NaN where the
+    held-out target is constant)."""
+    pred = ridge_predict(x_train, y_train, x_test, penalty)
     var = y_test.var(0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(var > 1e-12, 1.0 - ((y_test - pred) ** 2).mean(0) / var, np.nan)
@@ -107,6 +121,110 @@ def copycat_probe(data: str | Path, family: str, seed: int = 0) -> list[dict[str
                 }
             )
     return rows
+
+
+PERCEPTION_SETS = ("proprio", "image", "image+proprio")
+
+
+@torch.no_grad()
+def _perception_windows(ds: WindowDataset, policy, key: str, limit: int, seed: int):
+    """Per window (at most ``limit``, drawn by ``seed``): the current frame's image features,
+    proprio, and the normalised object state at the current frame."""
+    from vtbench.learning.augment import center_crop
+
+    rng = np.random.default_rng([seed, 0x5EE])
+    idx = np.sort(rng.choice(len(ds), min(limit, len(ds)), replace=False))
+    encoder = policy.encoder.images[key]
+    image, proprio, state = [], [], []
+    for start in range(0, len(idx), 64):
+        samples = [ds[int(i)] for i in idx[start : start + 64]]
+        frames = torch.stack([s[key][-1] for s in samples])
+        image.append(encoder(center_crop(frames[:, None], policy.encoder.crop)[:, 0]).numpy())
+        proprio.append(np.stack([s[ds.proprio_key].numpy().ravel() for s in samples]))
+        state.append(np.stack([s[OBJECT_STATE_KEY][-1].numpy() for s in samples]))
+    out = {"image": image, "proprio": proprio, "state": state}
+    return {k: np.concatenate(v).astype(np.float64) for k, v in out.items()}
+
+
+def perception_probe(
+    data: str | Path, family: str, model: str | Path, limit: int = 4000, seed: int = 0
+) -> dict[str, Any]:
+    """Held-out R^2 per observable object-state column from a camera policy's image features,
+    from proprio, and from both (see the module docstring)."""
+    from vtbench.core.registry import get_task
+    from vtbench.learning.agent import LoadedPolicy
+
+    loaded = LoadedPolicy(Path(model))
+    obs = loaded.config.observation
+    if not obs.visual_keys:
+        raise ValueError(f"{model} reads no camera: the perception probe needs an image encoder")
+    task = get_task(family)
+    names = [
+        f"{name}[{i}]" if math.prod(shape) > 1 else name
+        for name, shape in task.privileged_layout.fields
+        if name in task.observable_fields
+        for i in range(math.prod(shape))
+    ]
+    kw = dict(
+        visual_keys=obs.visual_keys[:1],
+        tactile_keys=(),
+        proprio_key=obs.proprio_key,
+        state_columns=task.observable_columns(),
+    )
+    train = WindowDataset(data, "train", **kw)
+    test = WindowDataset(data, "test" if dataset_files(data, "test") else "train", **kw)
+    key = obs.visual_keys[0]
+    wa = _perception_windows(train, loaded.policy, key, limit, seed)
+    wb = _perception_windows(test, loaded.policy, key, limit, seed)
+    # Min-max normalised targets back to the privileged vector's units (metres, radians).
+    cols = list(task.observable_columns())
+    lo = np.asarray(train.stats["privileged"]["min"])[cols]
+    hi = np.asarray(train.stats["privileged"]["max"])[cols]
+    half_span = np.where(hi - lo < 1e-8, 0.0, (hi - lo) / 2)
+    y = wb["state"]
+    r2, rmse = {}, {}
+    for name in PERCEPTION_SETS:
+        pred = ridge_predict(_features(wa, name), wa["state"], _features(wb, name))
+        var = y.var(0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r2[name] = np.where(var > 1e-12, 1.0 - ((y - pred) ** 2).mean(0) / var, np.nan)
+        rmse[name] = np.sqrt(((y - pred) ** 2).mean(0)) * half_span
+
+    def listed(v, digits):
+        return [None if np.isnan(x) else round(float(x), digits) for x in v]
+
+    return {
+        "model": str(model),
+        "columns": names,
+        "windows": [len(wa["state"]), len(wb["state"])],
+        "spread": listed(y.std(0) * half_span, 5),
+        "r2": {k: listed(v, 3) for k, v in r2.items()},
+        "rmse": {k: listed(v, 5) for k, v in rmse.items()},
+    }
+
+
+def perception_markdown(result: dict[str, Any]) -> str:
+    """One row per object-state column (constant ones left out): R^2 and RMSE (the privileged
+    vector's units) per feature set, beside the held-out spread."""
+    sets = PERCEPTION_SETS
+    head = (
+        "| object state | spread | "
+        + " | ".join(f"R2 {n}" for n in sets)
+        + " | "
+        + " | ".join(f"RMSE {n}" for n in sets)
+        + " |"
+    )
+    lines = [head, "| --- " * (2 + 2 * len(sets)) + "|"]
+    for c, name in enumerate(result["columns"]):
+        r2 = [result["r2"][n][c] for n in sets]
+        if all(v is None for v in r2):
+            continue
+        rmse = [result["rmse"][n][c] for n in sets]
+        cells = [f"{result['spread'][c]:.4f}"]
+        cells += ["-" if v is None else f"{v:.2f}" for v in r2]
+        cells += [f"{v:.4f}" for v in rmse]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def copycat_markdown(rows: list[dict[str, Any]]) -> str:
