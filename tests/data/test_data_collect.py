@@ -324,3 +324,37 @@ def test_a_slot_that_used_up_its_seeds_is_skipped_until_more_attempts_are_allowe
     assert tried == [] and again.exhausted == ["box/xarm7/00001"] and not again.gave_up
     C.collect(dataclasses.replace(cfg, max_attempts=4))
     assert tried == [("box/xarm7/00001", 4)]
+
+
+def test_dart_collection_executes_noisy_actions_and_records_the_expert_label(tmp_path):
+    """DART: the env runs label + noise (translation only), the set keeps both, replay is exact,
+    the same seed gives the same noise, and a window dataset can train on the label."""
+    from vtbench.data.replay import replay_dataset
+    from vtbench.data.torch_dataset import WindowDataset
+
+    kw = dict(task="probe", objects="box", episodes=1, image_size=32, progress=False)
+    runs = []
+    for name in ("a", "b"):
+        C.collect(C.CollectConfig(out=str(tmp_path / name), dart_noise=0.1, **kw))
+        (path,) = store.episode_files(tmp_path / name)
+        runs.append(episode_file.load_episode(path, state=False))
+    ep = runs[0]
+    executed, label = ep.streams["action"].data, ep.streams["expert_action"].data
+    assert executed.shape == label.shape
+    assert np.abs(executed[:, :3] - label[:, :3]).mean() > 0.02  # noise on the translation
+    np.testing.assert_array_equal(executed[:, 3:], label[:, 3:])  # rotation, gripper as labelled
+    np.testing.assert_array_equal(executed, runs[1].streams["action"].data)  # seeded
+    assert ep.attrs["expert"]["dart_noise"] == 0.1
+    (report,) = replay_dataset(tmp_path / "a", check=True, progress=False)
+    assert report.passed and report.streams["expert_action"].equal
+    ds = WindowDataset(tmp_path / "a", None, tactile_keys=(), normalize=False)
+    on_label = WindowDataset(
+        tmp_path / "a", None, tactile_keys=(), normalize=False, action_key="expert_action"
+    )
+    _, t = ds.samples[3]
+    assert np.array_equal(on_label[3]["action"][0].numpy(), label[t])
+    assert np.array_equal(ds[3]["action"][0].numpy(), executed[t])
+    with pytest.raises(ValueError, match="--dart-noise"):
+        WindowDataset(tmp_path / "a", None, tactile_keys=(), action_key="no_such_label")
+    with pytest.raises(ValueError, match="dart_noise"):
+        C.collect(C.CollectConfig(out=str(tmp_path / "c"), dart_noise=-1.0, **kw))

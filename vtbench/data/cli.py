@@ -43,6 +43,14 @@ def add_commands(sub) -> None:
         help="fraction of episodes perturbed (vertical displacement / push) for recovery labels",
     )
     c.add_argument(
+        "--dart-noise",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="DART: execute the expert's translation plus N(0, S) noise (normalised units) and "
+        "record its own action as the expert_action label",
+    )
+    c.add_argument(
         "--keep-failures",
         action="store_true",
         help="also store failed attempts under OUT/failures/",
@@ -167,6 +175,7 @@ def cmd_collect(args) -> int:
         workers=args.workers,
         embodiment=args.embodiment,
         recovery_fraction=args.recovery_fraction,
+        dart_noise=args.dart_noise,
         keep_failures=args.keep_failures,
         max_attempts=args.max_attempts,
         sensor=args.sensor,

@@ -38,6 +38,14 @@ its slot retried once on a fresh worker; if that one dies too the slot is record
 the end of the worker's stderr (``CollectSummary.errors``, ``dataset.json`` ``last_collect``) and
 the collection goes on; running the command again retries it.
 
+DART collection (``--dart-noise S``; Laskey et al., CoRL 2017, "DART: Noise Injection for Robust
+Imitation Learning"): the env executes the expert's action with zero-mean Gaussian noise of std S
+added to its translation (normalised action units, clipped to [-1, 1]; drawn from the episode
+seed), so the recorded states wander off the expert's path, and the expert's own action at each
+of those states is recorded beside the executed one as the ``expert_action`` stream: the label a
+policy learns the correction from (``TrainConfig.action_key``). ``action`` stays the executed
+action, which replay feeds back bitwise.
+
 Interruption: SIGINT and SIGTERM (turned into ``KeyboardInterrupt`` while :func:`collect` runs in the
 main thread) stop the workers, remove the temporary file of the episode being written, keep every
 finished episode file and exit with a message; run the same command again to finish.
@@ -146,6 +154,7 @@ class CollectConfig:
     start_method: str = "forkserver"
     progress: bool = True
     label: bool = True
+    dart_noise: float = 0.0  # std of the noise added to the executed translation (DART)
     limit: int | None = None  # at most this many slots now (a partial run, finish by resuming)
 
     def to_dict(self) -> dict[str, Any]:
@@ -301,8 +310,15 @@ def perturbation_body_mass(env) -> float:
         return 0.0
 
 
-def run_expert_episode(env, seed: int, perturbations: list[dict], attrs: dict[str, Any]):
-    """Runs the task's scripted expert for one episode and returns the recorded Episode."""
+DART_SEED = 0xDA27  # the noise stream of a DART episode: default_rng([seed, DART_SEED])
+
+
+def run_expert_episode(
+    env, seed: int, perturbations: list[dict], attrs: dict[str, Any], dart_noise: float = 0.0
+):
+    """Runs the task's scripted expert for one episode and returns the recorded Episode; with
+    ``dart_noise`` the executed translation is perturbed and the expert's action recorded as
+    ``expert_action`` (see the module docstring)."""
     from vtbench.agents.protocol import episode_spec
 
     rec = recorder.EpisodeRecorder(env, attrs)
@@ -310,16 +326,23 @@ def run_expert_episode(env, seed: int, perturbations: list[dict], attrs: dict[st
     expert = env.unwrapped.task.expert()
     expert.reset(episode_spec(env), int(seed))
     rec.reset(obs, info)
+    rng = np.random.default_rng([int(seed), DART_SEED]) if dart_noise > 0 else None
     while True:
+        label = np.asarray(expert.act(obs), dtype=np.float32)
+        action = label
+        if rng is not None:
+            noisy = label.astype(np.float64)
+            noisy[:3] += rng.normal(0.0, dart_noise, 3)
+            action = np.clip(noisy, -1.0, 1.0).astype(np.float32)
         # The exact float32 array given to the env is what is stored: replay feeds it back bitwise.
-        action = np.asarray(expert.act(obs), dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
-        rec.step(action, obs, reward, terminated, truncated, info)
+        rec.step(action, obs, reward, terminated, truncated, info, label if rng else None)
         if terminated or truncated:
             break
     expert_info = {
         "class": f"{type(expert).__module__}.{type(expert).__qualname__}",
         "seed": int(seed),
+        **({"dart_noise": float(dart_noise)} if dart_noise > 0 else {}),
     }
     return rec.finish({"expert": expert_info})
 
@@ -377,7 +400,7 @@ class _Worker:
                 },
             }
             attrs = recorder.base_attrs(env, **attrs)
-            episode = run_expert_episode(env, seed, perts, attrs)
+            episode = run_expert_episode(env, seed, perts, attrs, cfg.dart_noise)
             steps += episode.n_steps
             if episode.outcome["success"]:
                 path = episode_file.write_episode(self.root / slot.relpath, episode)
@@ -516,6 +539,7 @@ FIXED_SETTINGS = (
     "seed_base",
     "recovery_fraction",
     "env_kwargs",
+    "dart_noise",
 )
 
 
@@ -546,6 +570,8 @@ def collect(cfg: CollectConfig) -> CollectSummary:
         raise ValueError(f"workers must be >= 1, got {cfg.workers}")
     if cfg.max_attempts < 1:
         raise ValueError(f"max_attempts must be >= 1, got {cfg.max_attempts}")
+    if not cfg.dart_noise >= 0:
+        raise ValueError(f"dart_noise is a standard deviation (>= 0), got {cfg.dart_noise}")
     objects = resolve_objects(task_cls, cfg.objects)
     cfg = dataclasses.replace(cfg, objects=objects)
     slots = plan_slots(task_cls, objects, cfg.episodes, cfg.embodiment, cfg.recovery_fraction)

@@ -96,8 +96,12 @@ class EpisodeRecorder:
         self._last_info = info
         self._observe(obs, info, 0)
 
-    def step(self, action, obs, reward, terminated, truncated, info) -> None:
+    def step(self, action, obs, reward, terminated, truncated, info, expert_action=None) -> None:
+        """One control step; ``expert_action``: the expert's label when it differs from the
+        executed ``action`` (DART collection), recorded as the ``expert_action`` stream."""
         self._push("action", np.asarray(action, np.float32), self._step)
+        if expert_action is not None:
+            self._push("expert_action", np.asarray(expert_action, np.float32), self._step)
         self._step += 1
         self._push("reward", np.float32(reward), self._step)
         self._return += float(reward)

@@ -228,6 +228,7 @@ class Replayer:
         _anchor(base, states[0], spec)
         rec.reset(obs, info)
         actions = src.streams["action"].data
+        labels = src.streams["expert_action"].data if "expert_action" in src.streams else None
         for k in range(1, src.n_steps + 1):
             _anchor(base, states[k - 1], spec)
             # VTEnv refuses to step after termination; a re-render (different sensor) may judge
@@ -235,7 +236,8 @@ class Replayer:
             base._episode_ready = True  # see the core-change note in the report
             obs, reward, terminated, truncated, info = base.step(actions[k - 1])
             same_state(k)
-            rec.step(actions[k - 1], obs, reward, terminated, truncated, info)
+            label = None if labels is None else labels[k - 1]
+            rec.step(actions[k - 1], obs, reward, terminated, truncated, info, label)
         new = rec.finish({"expert": attrs.get("expert")})
         new.state = states.copy()  # the anchors the streams were generated from
         if check:

@@ -13,7 +13,8 @@ One sample is anchored at a camera frame (control step t, a multiple of the came
 * ``action``: a chunk of the next 6 actions at 15 Hz, i.e. the 60 Hz actions at steps t, t + 4,
   .., t + 20 (``ChunkedAgent`` executes ``chunk[i]`` at ``t + i / 15`` s, interpolated in between),
   shape (6, 7), with ``action_is_pad`` marking entries past the episode's end (holding the last
-  action); Diffusion Policy's padding convention;
+  action); Diffusion Policy's padding convention. ``action_key="expert_action"`` reads the
+  expert's label of a DART set instead of the executed action (same units and statistics);
 * ``object_state`` (when ``state_columns`` is given): the chosen columns of the ``privileged``
   stream (the task's observable object state, ``Task.observable_fields``) at the proprio steps,
   shape (2, k), min-max normalised like proprio: the input of the state-oracle policies;
@@ -268,8 +269,10 @@ class WindowDataset(Dataset):
         test_fraction: float = 0.1,
         failures: bool = False,
         state_columns: tuple[int, ...] | None = None,
+        action_key: str = "action",
     ):
         self.root = Path(root)
+        self.action_key = action_key
         self.files = dataset_files(self.root, split, test_fraction, failures)
         if not self.files:
             raise ValueError(f"no {split or ''} episodes under {self.root}")
@@ -283,7 +286,8 @@ class WindowDataset(Dataset):
             "action": action_chunk,
         }
         self.state_columns = None if state_columns is None else tuple(map(int, state_columns))
-        streams = (*self.visual_keys, *self.tactile_keys, proprio_key, "action")
+        labels = (action_key,) if action_key != "action" else ()
+        streams = (*self.visual_keys, *self.tactile_keys, proprio_key, "action", *labels)
         if self.state_columns is not None:
             streams = (*streams, "privileged")
         self.episodes = [episode_file.load_episode(p, streams, state=False) for p in self.files]
@@ -303,6 +307,11 @@ class WindowDataset(Dataset):
                 raise ValueError(f"{ep.path}: camera period differs from the first episode's")
             self.lengths.append(ep.n_steps)
             self.samples.extend((i, t) for t in range(0, ep.n_steps, self.camera_every))
+            if action_key not in ep.streams:
+                raise ValueError(
+                    f"{ep.path} has no {action_key!r} stream to train on (an expert_action label "
+                    f"is recorded by DART collection: vtbench collect --dart-noise S)"
+                )
             if self.state_columns is not None and "privileged" not in ep.streams:
                 raise ValueError(
                     f"{ep.path} has no privileged stream; the object state is read from it "
@@ -363,7 +372,7 @@ class WindowDataset(Dataset):
             out[OBJECT_STATE_KEY] = torch.from_numpy(np.ascontiguousarray(x, np.float32))
         asteps = self.steps("action", t, n)
         pad = asteps > n - 1
-        a = ep.streams["action"].data[np.minimum(asteps, n - 1)]
+        a = ep.streams[self.action_key].data[np.minimum(asteps, n - 1)]
         if self.normalizer is not None:
             a = self.normalizer.minmax("action", a)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))

@@ -321,6 +321,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             proprio_samples=obs.proprio_samples,
             action_chunk=pc.chunk,
             state_columns=state_columns,
+            action_key=cfg.action_key,
         )
         train_set = WindowDataset(data, "train", **kwargs)
         held_out = bool(dataset_files(data, "test"))

@@ -68,6 +68,9 @@ class TrainConfig:
     eval_windows: int = 128
     threads: int = 1
     storage_dtype: str = "float16"
+    # The stream the policy learns to output: the executed "action", or the expert's own label
+    # "expert_action" of a DART set (vtbench.data.collect), recorded beside the noisy execution.
+    action_key: str = "action"
     optim: OptimConfig = OptimConfig(total_steps=6000)
     ema: EMAConfig = EMAConfig()
 
@@ -184,7 +187,8 @@ class Trainer:
         if not path.exists():
             return False
         state, meta = load_checkpoint(path)
-        saved = meta["config"]
+        # A field added after the run was saved compares as its default.
+        saved = {**config_to_dict(type(self.config)()), **meta["config"]}
         now = config_to_dict(self.config)
         changed = sorted(k for k in now if k not in ("steps", "optim") and saved.get(k) != now[k])
         if changed:
