@@ -33,3 +33,16 @@ def test_bench_reports_sizes_and_costs(tmp_path, capsys):
     ):
         assert ms > 0
     assert "DDIM plan      10 steps" in capsys.readouterr().out
+
+
+def test_the_training_step_profile_splits_a_step_into_its_phases(probe_dataset, tmp_path):
+    import shutil
+
+    root = tmp_path / "probe"
+    shutil.copytree(probe_dataset, root)
+    out = bench.profile_train_step("dp", root, steps=2, warmup=1)
+    ms = out["ms"]
+    phases = ("data", "forward", "backward", "optimizer", "ema")
+    assert all(ms[k] > 0 for k in phases) and out["agent"] == "dp"
+    assert abs(ms["step"] - sum(ms[k] for k in phases)) < 1e-9
+    assert ms["image_encoders_forward_backward"] > 0

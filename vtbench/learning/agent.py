@@ -114,6 +114,24 @@ def checkpoint_files(checkpoint: str | Path) -> list[Path]:
     return [path]
 
 
+def window_kwargs(
+    config: DiffusionPolicyConfig, state_columns=None, action_key: str = "action"
+) -> dict[str, Any]:
+    """The :class:`WindowDataset` arguments of a policy's training windows."""
+    obs = config.observation
+    return dict(
+        visual_keys=obs.visual_keys,
+        tactile_keys=obs.tactile_keys,
+        proprio_key=obs.proprio_key,
+        visual_frames=obs.visual_frames,
+        tactile_frames=obs.tactile_frames,
+        proprio_samples=obs.proprio_samples,
+        action_chunk=config.chunk,
+        state_columns=state_columns,
+        action_key=action_key,
+    )
+
+
 class DiffusionPolicyAgent(ChunkedAgent):
     """Base of the diffusion-policy agents; see the module docstring."""
 
@@ -312,17 +330,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             state_fields = tuple(task.observable_fields)
             state_columns = task.observable_columns()
             state_size = task.privileged_layout.size
-        kwargs = dict(
-            visual_keys=obs.visual_keys,
-            tactile_keys=obs.tactile_keys,
-            proprio_key=obs.proprio_key,
-            visual_frames=obs.visual_frames,
-            tactile_frames=obs.tactile_frames,
-            proprio_samples=obs.proprio_samples,
-            action_chunk=pc.chunk,
-            state_columns=state_columns,
-            action_key=cfg.action_key,
-        )
+        kwargs = window_kwargs(pc, state_columns, cfg.action_key)
         train_set = WindowDataset(data, "train", **kwargs)
         held_out = bool(dataset_files(data, "test"))
         if not held_out:
@@ -400,16 +408,9 @@ class DiffusionPolicyAgent(ChunkedAgent):
         loaded = LoadedPolicy(Path(model))
         obs = loaded.config.observation
         split = "test" if dataset_files(data, "test") else "train"
-        val = WindowDataset(
-            data,
-            split,
-            visual_keys=obs.visual_keys,
-            tactile_keys=obs.tactile_keys,
-            proprio_key=obs.proprio_key,
-            action_chunk=loaded.config.chunk,
-            state_columns=loaded.state_columns if obs.object_state else None,
-        )
         cfg = config_from_dict(TrainConfig, loaded.checkpoint.configs["train"])
+        columns = loaded.state_columns if obs.reads_object_state else None
+        val = WindowDataset(data, split, **window_kwargs(loaded.config, columns, cfg.action_key))
         idx = eval_indices(cfg, len(val))
         one = collate(val, idx[:1])
         rows = []

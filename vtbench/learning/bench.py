@@ -5,6 +5,10 @@ reports, at batch 1 on one thread: parameters, ms per image-encoder forward (one
 observation window), ms per U-Net denoising step, and ms per DDIM plan (encode the window, then
 ``--ddim-steps`` denoising steps of a ``--horizon``-action chunk). Medians over ``--repeats`` runs
 after a warm-up; a timing, not a test.
+
+``--train-step AGENT --data DIR`` instead profiles one training step of a diffusion-policy agent
+on a demonstration set (batch drawing and collation, forward, backward, optimiser, EMA, as
+:class:`vtbench.learning.trainer.Trainer` runs them), and the image encoder's share of it.
 """
 
 from __future__ import annotations
@@ -97,6 +101,75 @@ def measure(
     }
 
 
+def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: int = 5):
+    """Median ms per phase of ``steps`` training steps of ``agent``'s recipe on ``data`` (after
+    ``warmup`` steps), and of the image encoders' forward + backward on one batch's crops."""
+    from vtbench.agents.registry import get_agent_factory
+    from vtbench.data.torch_dataset import WindowDataset
+    from vtbench.learning.agent import window_kwargs
+    from vtbench.learning.augment import random_crop
+    from vtbench.learning.ema import EMA
+    from vtbench.learning.optim import build_optimizer, build_scheduler
+    from vtbench.learning.policy import DiffusionPolicy, ObservationShapes
+    from vtbench.learning.trainer import batch_indices, collate, step_generator
+
+    factory = get_agent_factory(agent)
+    pc, cfg = factory.policy_config, factory.train_config
+    if pc.observation.reads_object_state:
+        raise ValueError(f"{agent} reads the object state: profile a camera agent")
+    torch.set_num_threads(cfg.threads)
+    ds = WindowDataset(data, "train", **window_kwargs(pc, None, cfg.action_key))
+    shapes = ObservationShapes(image_size=ds[0][pc.observation.visual_keys[0]].shape[-1])
+    torch.manual_seed(cfg.seed)
+    policy = DiffusionPolicy(pc, shapes)
+    if pc.observation.tactile_keys:
+        from vtbench.learning.agent import tactile_fit_frames
+
+        policy.fit(tactile_fit_frames(ds, cfg.seed))
+    optimizer = build_optimizer([policy], cfg.optim)
+    scheduler = build_scheduler(optimizer, cfg.optim)
+    ema = EMA(policy, cfg.ema)
+    phases = ("data", "forward", "backward", "optimizer", "ema")
+    times: dict[str, list[float]] = {k: [] for k in phases}
+    for s in range(warmup + steps):
+        t = [time.perf_counter()]
+        batch = collate(ds, batch_indices(cfg.seed, s, len(ds), cfg.batch_size))
+        t.append(time.perf_counter())
+        policy.train()
+        loss = policy.loss(batch, step_generator(cfg.seed, s))
+        loss = loss["loss"] if isinstance(loss, dict) else loss
+        t.append(time.perf_counter())
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        t.append(time.perf_counter())
+        optimizer.step()
+        scheduler.step()
+        t.append(time.perf_counter())
+        ema.update(policy)
+        t.append(time.perf_counter())
+        if s >= warmup:
+            for k, a, b in zip(phases, t, t[1:], strict=False):
+                times[k].append((b - a) * 1e3)
+    out = {k: statistics.median(v) for k, v in times.items()}
+    out["step"] = sum(out.values())
+    encoder = policy.encoder
+    crops = {
+        k: random_crop(batch[k], encoder.crop, torch.Generator().manual_seed(0))
+        for k in encoder.images
+    }
+
+    def encoders_forward_backward():
+        encoder.zero_grad(set_to_none=True)
+        total = sum(
+            e(c.reshape(-1, *c.shape[2:])).sum()
+            for e, c in zip(encoder.images.values(), crops.values(), strict=True)
+        )
+        total.backward()
+
+    out["image_encoders_forward_backward"] = _median_ms(encoders_forward_backward, steps)
+    return {"agent": agent, "batch_size": cfg.batch_size, "threads": cfg.threads, "ms": out}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(prog="python -m vtbench.learning.bench", description=__doc__)
     p.add_argument("--width", type=int, default=ImageEncoderConfig.width)
@@ -109,7 +182,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", default="", help="also write the numbers to this file")
+    p.add_argument("--train-step", metavar="AGENT", help="profile a training step of AGENT")
+    p.add_argument("--data", help="the demonstration set of --train-step")
     a = p.parse_args(argv)
+    if a.train_step:
+        if not a.data:
+            p.error("--train-step needs --data DIR (a demonstration set)")
+        out = profile_train_step(a.train_step, a.data, a.repeats)
+        ms = out["ms"]
+        for k, v in ms.items():
+            share = f" ({v / ms['step']:.0%} of a step)" if k != "step" else ""
+            print(f"{k:32s} {v:8.1f} ms{share}")
+        if a.json:
+            Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
+        return out
     out = measure(
         image=ImageEncoderConfig(width=a.width, image_size=a.image_size),
         unet=UNetConfig(down_dims=tuple(int(d) for d in a.down_dims.split(","))),
