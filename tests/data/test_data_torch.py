@@ -40,6 +40,26 @@ def test_window_shapes_and_rates(probe_dataset):
     assert "recovery" in s and s["recovery"].shape == (8,)
 
 
+def test_control_rate_chunks_carry_the_touch_observed_at_each_action(probe_dataset):
+    """RDP's decoder windows: 24 actions at 60 Hz and the fields observed when each was sent."""
+    ds = T.WindowDataset(
+        probe_dataset, None, normalize=False, action_chunk=24, chunk_hz=60, tactile_at_actions=True
+    )
+    idx = next(i for i, (e, t) in enumerate(ds.samples) if t == 40)
+    s = ds[idx]
+    ep = episode_file.load_episode(ds.files[int(s["episode"])])
+    assert s["action_steps"].tolist() == list(range(40, 64))
+    for side in ("left", "right"):
+        touch = s[f"tactile_{side}{T.AT_ACTIONS}"]
+        assert touch.shape == (24, 35, 20, 3)
+        expect = ep.streams[f"tactile_{side}"].at(np.arange(40, 64))
+        assert np.array_equal(touch.numpy(), expect)
+    last = ds[len(ds) - 1]
+    n = ds.lengths[-1]
+    held = ds.episodes[-1].streams["tactile_left"].at(np.array([n - 1]))[0]
+    assert np.array_equal(last[f"tactile_left{T.AT_ACTIONS}"][-1].numpy(), held)
+
+
 def test_dataloader_batches(probe_dataset):
     ds = T.WindowDataset(probe_dataset, split=None)
     # Forked workers share the parent's in-memory episodes.

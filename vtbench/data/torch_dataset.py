@@ -15,6 +15,9 @@ One sample is anchored at a camera frame (control step t, a multiple of the came
   shape (6, 7), with ``action_is_pad`` marking entries past the episode's end (holding the last
   action); Diffusion Policy's padding convention. ``action_key="expert_action"`` reads the
   expert's label of a DART set instead of the executed action (same units and statistics);
+* ``tactile_left_at_actions`` / ``tactile_right_at_actions`` (``tactile_at_actions=True``): the
+  fields observed at the chunk's action steps (the touch a control-rate decoder reads when it
+  emits each action; RDP), standardised like the window's, the last one held past the end;
 * ``object_state`` (when ``state_columns`` is given): the chosen columns of the ``privileged``
   stream (the task's observable object state, ``Task.observable_fields``) at the proprio steps,
   shape (2, k), min-max normalised like proprio: the input of the state-oracle policies;
@@ -53,6 +56,7 @@ from vtbench.learning.normalize import MinMaxNormalizer
 STATS_NAME = "norm_stats.json"
 STATS_VERSION = 1
 OBJECT_STATE_KEY = "object_state"  # the sample key of the observable object state
+AT_ACTIONS = "_at_actions"  # suffix of a tactile key's fields at the chunk's action steps
 
 
 def split_of(relpath: str, test_fraction: float) -> str:
@@ -270,9 +274,11 @@ class WindowDataset(Dataset):
         failures: bool = False,
         state_columns: tuple[int, ...] | None = None,
         action_key: str = "action",
+        tactile_at_actions: bool = False,
     ):
         self.root = Path(root)
         self.action_key = action_key
+        self.tactile_at_actions = bool(tactile_at_actions)
         self.files = dataset_files(self.root, split, test_fraction, failures)
         if not self.files:
             raise ValueError(f"no {split or ''} episodes under {self.root}")
@@ -377,6 +383,12 @@ class WindowDataset(Dataset):
             a = self.normalizer.minmax("action", a)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))
         out["action_is_pad"] = torch.from_numpy(pad)
+        if self.tactile_at_actions:
+            for key in self.tactile_keys:
+                x = ep.streams[key].at(np.minimum(asteps, n - 1))
+                if self.normalizer is not None:
+                    x = self.normalizer.standardize(key, x)
+                out[f"{key}{AT_ACTIONS}"] = torch.from_numpy(np.ascontiguousarray(x))
         for name in ("out_of_band", "recovery"):
             lab = ep.labels.get(name)
             if lab is not None:

@@ -1,0 +1,109 @@
+"""RDP's asymmetric tokenizer: a slow latent code of an action chunk, decoded fast with touch.
+
+Reactive Diffusion Policy (Xue et al., RSS 2025) splits a policy in two rates. A *slow* latent
+diffusion policy plans, from vision and touch, a short sequence of latent codes; a *fast* decoder
+turns the current code into the current action at the control rate, reading that control step's
+tactile embedding, so the executed action reacts to a contact change within one control step
+while the plan is a chunk old. The tokenizer is asymmetric because only the decoder sees touch:
+
+* **Encoder** (training only): the chunk of ``T`` control-rate actions (B, T, A) ->
+  ``Conv1d(A, hidden, k, stride 2) -> ReLU -> Conv1d(hidden, 2 * latent_dim, k, stride 2)``, i.e.
+  ``T / 4`` latent steps, each the mean and log-variance of a Gaussian (a KL bottleneck toward
+  N(0, I) of weight ``kl_weight``, 1e-6 in RDP: nearly an autoencoder, kept smooth).
+* **Decoder**: a one-layer GRU (hidden ``gru_hidden``) over the control steps; step ``j`` takes the
+  latent code of its latent step ``j // 4`` (each code covers the 4 control steps of one 15 Hz
+  period) concatenated with that step's tactile embedding, and a linear head gives the action.
+  At run time :meth:`AsymmetricTokenizer.decode_step` advances it one control step.
+
+Loss: L1 between decoded and demonstrated actions (padded entries past an episode's end masked),
+plus ``kl_weight`` times the KL of the codes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class TokenizerConfig:
+    """RDP's tokenizer sizes (its public configuration: latent 4 for peeling, 8 for wiping)."""
+
+    latent_dim: int = 8
+    hidden: int = 32  # channels of the encoder's first conv
+    kernel: int = 5
+    gru_hidden: int = 32
+    kl_weight: float = 1e-6
+    steps_per_latent: int = 4  # two stride-2 convs: one code per 4 control steps
+
+
+class AsymmetricTokenizer(nn.Module):
+    """Action chunk -> latent codes (encoder); codes + per-step touch -> actions (GRU decoder)."""
+
+    def __init__(self, action_dim: int, tactile_dim: int, config: TokenizerConfig):
+        super().__init__()
+        if config.steps_per_latent != 4:
+            raise ValueError("the encoder's two stride-2 convolutions give one code per 4 steps")
+        self.config = config
+        self.action_dim, self.tactile_dim = int(action_dim), int(tactile_dim)
+        k, pad = config.kernel, config.kernel // 2
+        self.encoder = nn.Sequential(
+            nn.Conv1d(action_dim, config.hidden, k, stride=2, padding=pad),
+            nn.ReLU(),
+            nn.Conv1d(config.hidden, 2 * config.latent_dim, k, stride=2, padding=pad),
+        )
+        self.gru = nn.GRU(config.latent_dim + tactile_dim, config.gru_hidden, batch_first=True)
+        self.head = nn.Linear(config.gru_hidden, action_dim)
+
+    def encode(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, A) normalised actions, T a multiple of 4 -> mean, log-variance (B, T / 4, L)."""
+        if actions.shape[1] % self.config.steps_per_latent:
+            raise ValueError(
+                f"a chunk of {actions.shape[1]} steps is not a whole number of latent steps "
+                f"({self.config.steps_per_latent} control steps each)"
+            )
+        stats = self.encoder(actions.transpose(1, 2)).transpose(1, 2)
+        mean, logvar = stats.chunk(2, dim=-1)
+        return mean, logvar.clamp(-20.0, 10.0)
+
+    def decode(
+        self, latents: torch.Tensor, tactile: torch.Tensor, hidden: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Codes (B, T / 4, L) and per-step tactile embeddings (B, T, D) -> actions (B, T, A) and
+        the GRU's last hidden state."""
+        codes = latents.repeat_interleave(self.config.steps_per_latent, dim=1)
+        if codes.shape[1] != tactile.shape[1]:
+            raise ValueError(
+                f"{latents.shape[1]} codes cover {codes.shape[1]} control steps; the tactile "
+                f"embeddings cover {tactile.shape[1]}"
+            )
+        out, hidden = self.gru(torch.cat([codes, tactile], dim=-1), hidden)
+        return self.head(out), hidden
+
+    def decode_step(
+        self, code: torch.Tensor, tactile: torch.Tensor, hidden: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One control step at run time: code (B, L), tactile embedding (B, D) -> action (B, A)."""
+        out, hidden = self.gru(torch.cat([code, tactile], dim=-1)[:, None], hidden)
+        return self.head(out[:, 0]), hidden
+
+    def loss(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
+        """L1 reconstruction through a sampled code + ``kl_weight`` KL. ``batch``: ``action``
+        (B, T, A), ``tactile`` (B, T, D) and optionally ``action_is_pad`` (B, T)."""
+        actions, tactile = batch["action"], batch["tactile"]
+        mean, logvar = self.encode(actions)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        codes = mean + torch.exp(0.5 * logvar) * noise
+        recon, _ = self.decode(codes, tactile)
+        err = (recon - actions).abs().mean(-1)
+        if "action_is_pad" in batch:
+            keep = (~batch["action_is_pad"]).to(err.dtype)
+            l1 = (err * keep).sum() / keep.sum().clamp_min(1.0)
+        else:
+            l1 = err.mean()
+        kl = 0.5 * (mean**2 + logvar.exp() - 1.0 - logvar).sum(-1).mean()
+        return {"loss": l1 + self.config.kl_weight * kl, "l1": l1, "kl": kl}
