@@ -354,6 +354,9 @@ def test_dart_collection_executes_noisy_actions_and_records_the_expert_label(tmp
     _, t = ds.samples[3]
     assert np.array_equal(on_label[3]["action"][0].numpy(), label[t])
     assert np.array_equal(ds[3]["action"][0].numpy(), executed[t])
+    from vtbench.learning.trainer import action_spread  # the held-out error's reference
+
+    np.testing.assert_allclose(action_spread(on_label), label.astype(np.float64).std(0))
     with pytest.raises(ValueError, match="--dart-noise"):
         WindowDataset(tmp_path / "a", None, tactile_keys=(), action_key="no_such_label")
     with pytest.raises(ValueError, match="dart_noise"):

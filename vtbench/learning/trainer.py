@@ -403,8 +403,11 @@ def held_out_rmse(policy, dataset, indices, seed: int, steps: int | None = None)
 
 
 def action_spread(dataset) -> np.ndarray:
-    """Standard deviation of every action dimension over the dataset's episodes (raw units)."""
-    actions = np.concatenate([ep.streams["action"].data for ep in dataset.episodes])
+    """Standard deviation of every action dimension over the dataset's episodes (raw units), of
+    the stream the policy learns (``dataset.action_key``: a DART set's label, not the noisy
+    executed action)."""
+    key = getattr(dataset, "action_key", "action")
+    actions = np.concatenate([ep.streams[key].data for ep in dataset.episodes])
     return actions.astype(np.float64).std(0)
 
 
