@@ -17,14 +17,21 @@ while the plan is a chunk old. The tokenizer is asymmetric because only the deco
 
 Loss: L1 between decoded and demonstrated actions (padded entries past an episode's end masked),
 plus ``kl_weight`` times the KL of the codes.
+
+:class:`RDPPolicy` joins the tokenizer to the slow policy, the learning core's
+:class:`vtbench.learning.policy.DiffusionPolicy` predicting codes instead of actions.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from vtbench.data.torch_dataset import AT_ACTIONS
+from vtbench.learning.policy import DiffusionPolicy, DiffusionPolicyConfig, ObservationShapes
 
 
 @dataclass(frozen=True)
@@ -107,3 +114,133 @@ class AsymmetricTokenizer(nn.Module):
             l1 = err.mean()
         kl = 0.5 * (mean**2 + logvar.exp() - 1.0 - logvar).sum(-1).mean()
         return {"loss": l1 + self.config.kl_weight * kl, "l1": l1, "kl": kl}
+
+
+@dataclass(frozen=True)
+class RDPConfig:
+    """The whole policy: the slow latent diffusion policy (DP+tactile's observation window and
+    networks, predicting ``control_chunk / 4`` codes), the tokenizer, and the chunk length."""
+
+    policy: DiffusionPolicyConfig = DiffusionPolicyConfig()
+    tokenizer: TokenizerConfig = TokenizerConfig()
+    control_chunk: int = 24  # control-rate actions per plan (DP's 6 at 15 Hz)
+
+
+class RDPPolicy(nn.Module):
+    """Tokenizer + latent diffusion policy, trained in two stages and saved as one module.
+
+    ``stage = "tokenizer"``: :meth:`loss` trains the tokenizer on the chunk's control-rate
+    actions and the touch observed at each (``<tactile key>_at_actions``), embedded by the slow
+    policy's own PCA encoders (RDP: PCA of the marker field, 15 components per pad). Then
+    :meth:`fit_latent_range` maps the codes' range to [-1, 1] (the diffusion samples are clipped
+    there) and ``stage = "policy"`` trains the latent diffusion policy on the frozen tokenizer's
+    codes (posterior means) of the same chunks. :meth:`sample` decodes the codes (stage
+    "policy": sampled from the window; "tokenizer": encoded from the demonstrated chunk, the
+    reconstruction) with the recorded touch, so the trainer's held-out action error measures
+    either stage.
+    """
+
+    STAGES = ("tokenizer", "policy")
+
+    def __init__(self, config: RDPConfig, shapes: ObservationShapes, action_dim: int = 7):
+        super().__init__()
+        tok = config.tokenizer
+        if config.control_chunk % tok.steps_per_latent:
+            raise ValueError(
+                f"control_chunk={config.control_chunk} is not a whole number of latent steps "
+                f"({tok.steps_per_latent} control steps each)"
+            )
+        if not config.policy.observation.tactile_keys:
+            raise ValueError("RDP's decoder reads touch: the policy needs tactile_keys")
+        self.config = config
+        latent = dataclasses.replace(
+            config.policy,
+            action_dim=tok.latent_dim,
+            chunk=config.control_chunk // tok.steps_per_latent,
+        )
+        self.policy = DiffusionPolicy(latent, shapes)
+        touch_dim = sum(e.out_dim for e in self.policy.encoder.tactile.values())
+        self.tokenizer = AsymmetricTokenizer(action_dim, touch_dim, tok)
+        self.register_buffer("latent_lo", -torch.ones(tok.latent_dim))
+        self.register_buffer("latent_hi", torch.ones(tok.latent_dim))
+        self.stage = "tokenizer"
+
+    @property
+    def tactile_keys(self) -> tuple[str, ...]:
+        return tuple(self.policy.encoder.tactile)
+
+    def fit(self, tactile_frames) -> None:
+        """Fits the PCA tactile encoders (shared by the window and the decoder's touch)."""
+        self.policy.fit(tactile_frames)
+
+    def set_stage(self, stage: str) -> None:
+        if stage not in self.STAGES:
+            from vtbench.core.errors import unknown_name
+
+            raise unknown_name("RDP training stage", stage, self.STAGES)
+        self.stage = stage
+        self.tokenizer.requires_grad_(stage == "tokenizer")
+        self.policy.requires_grad_(stage == "policy")
+
+    def touch(self, fields: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Per control step, both pads' PCA embedding: {key: (B, T, rows, cols, 3)} -> (B, T, D)."""
+        parts = []
+        for key, enc in self.policy.encoder.tactile.items():
+            x = fields[key]
+            parts.append(enc(x.reshape(-1, *x.shape[2:])).reshape(*x.shape[:2], -1))
+        return torch.cat(parts, dim=-1)
+
+    def chunk_touch(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.touch({k: batch[f"{k}{AT_ACTIONS}"] for k in self.tactile_keys})
+
+    @torch.no_grad()
+    def fit_latent_range(self, chunks: torch.Tensor) -> None:
+        """The per-dimension range of the codes of (N, T, A) normalised training chunks."""
+        mean, _ = self.tokenizer.encode(chunks)
+        flat = mean.reshape(-1, mean.shape[-1])
+        lo, hi = flat.min(0).values, flat.max(0).values
+        self.latent_lo.copy_(lo)
+        self.latent_hi.copy_(torch.where(hi - lo < 1e-6, lo + 1e-6, hi))
+
+    def codes(self, actions: torch.Tensor) -> torch.Tensor:
+        """Normalised codes (B, T / 4, L) in [-1, 1] of demonstrated chunks (B, T, A)."""
+        mean, _ = self.tokenizer.encode(actions)
+        return 2 * (mean - self.latent_lo) / (self.latent_hi - self.latent_lo) - 1
+
+    def latents(self, codes: torch.Tensor) -> torch.Tensor:
+        """Normalised codes back to the tokenizer's latent space."""
+        return (codes + 1) / 2 * (self.latent_hi - self.latent_lo) + self.latent_lo
+
+    def loss(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator
+    ) -> dict[str, torch.Tensor] | torch.Tensor:
+        if self.stage == "tokenizer":
+            chunk = {"action": batch["action"], "tactile": self.chunk_touch(batch)}
+            if "action_is_pad" in batch:
+                chunk["action_is_pad"] = batch["action_is_pad"]
+            return self.tokenizer.loss(chunk, generator)
+        with torch.no_grad():
+            codes = self.codes(batch["action"])
+        latent_batch = {**batch, "action": codes}
+        if "action_is_pad" in batch:  # a code is padding when its first control step is
+            latent_batch["action_is_pad"] = batch["action_is_pad"][:, :: self.tokenizer_step]
+        return self.policy.loss(latent_batch, generator)
+
+    @property
+    def tokenizer_step(self) -> int:
+        return self.config.tokenizer.steps_per_latent
+
+    @torch.no_grad()
+    def sample(
+        self,
+        batch: dict[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> torch.Tensor:
+        """Normalised control-rate chunks (B, T, A) decoded with the recorded touch."""
+        if self.stage == "tokenizer":
+            latents, _ = self.tokenizer.encode(batch["action"])
+        else:
+            latents = self.latents(self.policy.sample(batch, generator, steps))
+        actions, _ = self.tokenizer.decode(latents, self.chunk_touch(batch))
+        return actions
