@@ -36,12 +36,12 @@ def test_dying_collection_worker_is_retried_once_then_recorded(tmp_path, monkeyp
     real = C.run_expert_episode
     deaths = tmp_path / "deaths"
 
-    def dying(env, seed, perturbations, attrs):
+    def dying(env, seed, perturbations, attrs, *args):
         if int(seed) in bad_seeds:
             with open(deaths, "a") as f:
                 f.write(f"{os.getpid()}\n")
             os._exit(1)
-        return real(env, seed, perturbations, attrs)
+        return real(env, seed, perturbations, attrs, *args)
 
     monkeypatch.setattr(C, "run_expert_episode", dying)  # inherited by forked workers
     out = tmp_path / "ds"
