@@ -45,4 +45,4 @@ def test_the_training_step_profile_splits_a_step_into_its_phases(probe_dataset, 
     phases = ("data", "forward", "backward", "optimizer", "ema")
     assert all(ms[k] > 0 for k in phases) and out["agent"] == "dp"
     assert abs(ms["step"] - sum(ms[k] for k in phases)) < 1e-9
-    assert ms["image_encoders_forward_backward"] > 0
+    assert ms["image_encoders"] > 0

@@ -103,7 +103,7 @@ def measure(
 
 def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: int = 5):
     """Median ms per phase of ``steps`` training steps of ``agent``'s recipe on ``data`` (after
-    ``warmup`` steps), and of the image encoders' forward + backward on one batch's crops."""
+    ``warmup`` steps), and of the image encoders' forward + backward on each step's crops."""
     from vtbench.agents.registry import get_agent_factory
     from vtbench.data.torch_dataset import WindowDataset
     from vtbench.learning.agent import window_kwargs
@@ -130,7 +130,18 @@ def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: in
     scheduler = build_scheduler(optimizer, cfg.optim)
     ema = EMA(policy, cfg.ema)
     phases = ("data", "forward", "backward", "optimizer", "ema")
-    times: dict[str, list[float]] = {k: [] for k in phases}
+    times: dict[str, list[float]] = {k: [] for k in (*phases, "image_encoders")}
+    encoder = policy.encoder
+
+    def encoders_forward_backward(batch, generator) -> None:
+        """The image encoders alone on this batch's crops, forward and backward."""
+        total = 0.0
+        for key, enc in encoder.images.items():
+            crops = random_crop(batch[key], encoder.crop, generator)
+            total = total + enc(crops.reshape(-1, *crops.shape[2:])).sum()
+        total.backward()
+        encoder.zero_grad(set_to_none=True)
+
     for s in range(warmup + steps):
         t = [time.perf_counter()]
         batch = collate(ds, batch_indices(cfg.seed, s, len(ds), cfg.batch_size))
@@ -147,26 +158,14 @@ def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: in
         t.append(time.perf_counter())
         ema.update(policy)
         t.append(time.perf_counter())
+        # Interleaved with the steps, so both see the same machine load.
+        encoders_forward_backward(batch, step_generator(cfg.seed, s))
+        t.append(time.perf_counter())
         if s >= warmup:
-            for k, a, b in zip(phases, t, t[1:], strict=False):
+            for k, a, b in zip(times, t[:-1], t[1:], strict=True):
                 times[k].append((b - a) * 1e3)
     out = {k: statistics.median(v) for k, v in times.items()}
-    out["step"] = sum(out.values())
-    encoder = policy.encoder
-    crops = {
-        k: random_crop(batch[k], encoder.crop, torch.Generator().manual_seed(0))
-        for k in encoder.images
-    }
-
-    def encoders_forward_backward():
-        encoder.zero_grad(set_to_none=True)
-        total = sum(
-            e(c.reshape(-1, *c.shape[2:])).sum()
-            for e, c in zip(encoder.images.values(), crops.values(), strict=True)
-        )
-        total.backward()
-
-    out["image_encoders_forward_backward"] = _median_ms(encoders_forward_backward, steps)
+    out["step"] = sum(out[k] for k in phases)
     return {"agent": agent, "batch_size": cfg.batch_size, "threads": cfg.threads, "ms": out}
 
 
