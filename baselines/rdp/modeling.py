@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from vtbench.data.torch_dataset import AT_ACTIONS
+from vtbench.learning.encoders import encode_frames
 from vtbench.learning.policy import DiffusionPolicy, DiffusionPolicyConfig, ObservationShapes
 
 
@@ -184,10 +185,10 @@ class RDPPolicy(nn.Module):
 
     def touch(self, fields: dict[str, torch.Tensor]) -> torch.Tensor:
         """Per control step, both pads' PCA embedding: {key: (B, T, rows, cols, 3)} -> (B, T, D)."""
-        parts = []
-        for key, enc in self.policy.encoder.tactile.items():
-            x = fields[key]
-            parts.append(enc(x.reshape(-1, *x.shape[2:])).reshape(*x.shape[:2], -1))
+        parts = [
+            encode_frames(enc, fields[key], 3).reshape(*fields[key].shape[:2], -1)
+            for key, enc in self.policy.encoder.tactile.items()
+        ]
         return torch.cat(parts, dim=-1)
 
     def chunk_touch(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -223,12 +224,9 @@ class RDPPolicy(nn.Module):
             codes = self.codes(batch["action"])
         latent_batch = {**batch, "action": codes}
         if "action_is_pad" in batch:  # a code is padding when its first control step is
-            latent_batch["action_is_pad"] = batch["action_is_pad"][:, :: self.tokenizer_step]
+            per_code = self.config.tokenizer.steps_per_latent
+            latent_batch["action_is_pad"] = batch["action_is_pad"][:, ::per_code]
         return self.policy.loss(latent_batch, generator)
-
-    @property
-    def tokenizer_step(self) -> int:
-        return self.config.tokenizer.steps_per_latent
 
     @torch.no_grad()
     def sample(

@@ -336,7 +336,7 @@ def run_expert_episode(
             action = np.clip(noisy, -1.0, 1.0).astype(np.float32)
         # The exact float32 array given to the env is what is stored: replay feeds it back bitwise.
         obs, reward, terminated, truncated, info = env.step(action)
-        rec.step(action, obs, reward, terminated, truncated, info, label if rng else None)
+        rec.step(action, obs, reward, terminated, truncated, info, None if rng is None else label)
         if terminated or truncated:
             break
     expert_info = {

@@ -76,7 +76,7 @@ def _compare(a: dict, b: dict, better: str, worse: str | None) -> list[str]:
         v = verdict(pick, {k: b[k] for k in pick if k in b})
         if v and v != pooled:
             out.append(f"{v} in {cell}")
-    return [v for v in out if v]
+    return out
 
 
 def family_verdicts(recs: dict[str, dict[str, dict]], rungs: Rungs) -> list[str]:

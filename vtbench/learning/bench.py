@@ -103,15 +103,17 @@ def measure(
 
 def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: int = 5):
     """Median ms per phase of ``steps`` training steps of ``agent``'s recipe on ``data`` (after
-    ``warmup`` steps), and of the image encoders' forward + backward on each step's crops."""
+    ``warmup`` steps; :attr:`Trainer.STEP_PHASES`), and of the image encoders' forward +
+    backward on each step's crops."""
+    import tempfile
+
+    from vtbench.agents.checkpoint import TrainingContext
     from vtbench.agents.registry import get_agent_factory
     from vtbench.data.torch_dataset import WindowDataset
-    from vtbench.learning.agent import window_kwargs
+    from vtbench.learning.agent import tactile_fit_frames, window_kwargs
     from vtbench.learning.augment import random_crop
-    from vtbench.learning.ema import EMA
-    from vtbench.learning.optim import build_optimizer, build_scheduler
     from vtbench.learning.policy import DiffusionPolicy, ObservationShapes
-    from vtbench.learning.trainer import batch_indices, collate, step_generator
+    from vtbench.learning.trainer import Trainer, batch_indices, collate, step_generator
 
     factory = get_agent_factory(agent)
     pc, cfg = factory.policy_config, factory.train_config
@@ -122,50 +124,35 @@ def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: in
     shapes = ObservationShapes(image_size=ds[0][pc.observation.visual_keys[0]].shape[-1])
     torch.manual_seed(cfg.seed)
     policy = DiffusionPolicy(pc, shapes)
-    if pc.observation.tactile_keys:
-        from vtbench.learning.agent import tactile_fit_frames
-
-        policy.fit(tactile_fit_frames(ds, cfg.seed))
-    optimizer = build_optimizer([policy], cfg.optim)
-    scheduler = build_scheduler(optimizer, cfg.optim)
-    ema = EMA(policy, cfg.ema)
-    phases = ("data", "forward", "backward", "optimizer", "ema")
-    times: dict[str, list[float]] = {k: [] for k in (*phases, "image_encoders")}
+    policy.fit(tactile_fit_frames(ds, cfg.seed))
+    with tempfile.TemporaryDirectory() as out:  # the trainer writes nothing unless it saves
+        trainer = Trainer(policy, ds, ds, cfg, out, TrainingContext(agent, "", ""), {})
     encoder = policy.encoder
 
     def encoders_forward_backward(batch, generator) -> None:
         """The image encoders alone on this batch's crops, forward and backward."""
         total = 0.0
         for key, enc in encoder.images.items():
-            crops = random_crop(batch[key], encoder.crop, generator)
-            total = total + enc(crops.reshape(-1, *crops.shape[2:])).sum()
+            total = (
+                total
+                + encode_frames(enc, random_crop(batch[key], encoder.crop, generator), 3).sum()
+            )
         total.backward()
         encoder.zero_grad(set_to_none=True)
 
+    times: dict[str, list[float]] = {}
     for s in range(warmup + steps):
-        t = [time.perf_counter()]
-        batch = collate(ds, batch_indices(cfg.seed, s, len(ds), cfg.batch_size))
-        t.append(time.perf_counter())
-        policy.train()
-        loss = policy.loss(batch, step_generator(cfg.seed, s))
-        loss = loss["loss"] if isinstance(loss, dict) else loss
-        t.append(time.perf_counter())
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        t.append(time.perf_counter())
-        optimizer.step()
-        scheduler.step()
-        t.append(time.perf_counter())
-        ema.update(policy)
-        t.append(time.perf_counter())
+        kept = times if s >= warmup else {}
+        step = trainer.step
+        trainer.train_step(kept)
         # Interleaved with the steps, so both see the same machine load.
-        encoders_forward_backward(batch, step_generator(cfg.seed, s))
-        t.append(time.perf_counter())
+        batch = collate(ds, batch_indices(cfg.seed, step, len(ds), cfg.batch_size))
+        t0 = time.perf_counter()
+        encoders_forward_backward(batch, step_generator(cfg.seed, step))
         if s >= warmup:
-            for k, a, b in zip(times, t[:-1], t[1:], strict=True):
-                times[k].append((b - a) * 1e3)
+            times.setdefault("image_encoders", []).append((time.perf_counter() - t0) * 1e3)
     out = {k: statistics.median(v) for k, v in times.items()}
-    out["step"] = sum(out[k] for k in phases)
+    out["step"] = sum(out[k] for k in Trainer.STEP_PHASES)
     return {"agent": agent, "batch_size": cfg.batch_size, "threads": cfg.threads, "ms": out}
 
 

@@ -85,10 +85,14 @@ def ridge_predict(x_train, y_train, x_test, penalty: float = RIDGE) -> np.ndarra
 def ridge_r2(x_train, y_train, x_test, y_test, penalty: float = RIDGE) -> np.ndarray:
     """Held-out R^2 per target column of a ridge fit on standardised features (NaN where the
     held-out target is constant)."""
-    pred = ridge_predict(x_train, y_train, x_test, penalty)
-    var = y_test.var(0)
+    return r2_score(y_test, ridge_predict(x_train, y_train, x_test, penalty))
+
+
+def r2_score(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """R^2 per column (NaN where ``y`` is constant)."""
+    var = y.var(0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(var > 1e-12, 1.0 - ((y_test - pred) ** 2).mean(0) / var, np.nan)
+        return np.where(var > 1e-12, 1.0 - ((y - pred) ** 2).mean(0) / var, np.nan)
 
 
 def copycat_probe(data: str | Path, family: str, seed: int = 0) -> list[dict[str, Any]]:
@@ -185,9 +189,7 @@ def perception_probe(
     r2, rmse = {}, {}
     for name in PERCEPTION_SETS:
         pred = ridge_predict(_features(wa, name), wa["state"], _features(wb, name))
-        var = y.var(0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r2[name] = np.where(var > 1e-12, 1.0 - ((y - pred) ** 2).mean(0) / var, np.nan)
+        r2[name] = r2_score(y, pred)
         rmse[name] = np.sqrt(((y - pred) ** 2).mean(0)) * half_span
 
     def listed(v, digits):

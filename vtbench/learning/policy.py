@@ -207,8 +207,8 @@ class ObservationEncoder(nn.Module):
         for key, enc in self.images.items():
             x = batch[key]
             x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
-            images[key] = enc(x.reshape(-1, *x.shape[2:])).reshape(*x.shape[:2], -1)
-            feats.append(images[key].flatten(1))
+            feats.append(encode_frames(enc, x, 3))
+            images[key] = feats[-1].reshape(*x.shape[:2], -1)
         if self.tactile:
             feats.append(self._tactile_features(batch, generator))
         feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))

@@ -207,10 +207,21 @@ class Trainer:
         return True
 
     # -- the loop ----------------------------------------------------------------------------
-    def train_step(self) -> float:
+    STEP_PHASES = ("data", "forward", "backward", "optimizer", "ema")
+
+    def train_step(self, timings: dict[str, list[float]] | None = None) -> float:
+        """One optimisation step; ``timings`` (a profile) gets the ms of each of
+        :attr:`STEP_PHASES` appended."""
         cfg = self.config
+        marks = [time.perf_counter()] if timings is not None else None
+
+        def mark():
+            if marks is not None:
+                marks.append(time.perf_counter())
+
         idx = batch_indices(cfg.seed, self.step, len(self.train_set), cfg.batch_size)
         batch = collate(self.train_set, idx)
+        mark()
         self.policy.train()
         loss = self.policy.loss(batch, step_generator(cfg.seed, self.step))
         if isinstance(loss, dict):
@@ -218,11 +229,18 @@ class Trainer:
                 if key != "loss":
                     self.loss_terms.setdefault(key, []).append(float(term.detach()))
             loss = loss["loss"]
+        mark()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        mark()
         self.optimizer.step()
         self.scheduler.step()
+        mark()
         self.ema.update(self.policy)
+        mark()
+        if marks is not None:
+            for name, a, b in zip(self.STEP_PHASES, marks[:-1], marks[1:], strict=True):
+                timings.setdefault(name, []).append((b - a) * 1e3)
         self.step += 1
         value = float(loss.detach())
         self.losses.append(value)
