@@ -32,7 +32,12 @@ from torch import nn
 
 from vtbench.data.torch_dataset import AT_ACTIONS
 from vtbench.learning.encoders import encode_frames
-from vtbench.learning.policy import DiffusionPolicy, DiffusionPolicyConfig, ObservationShapes
+from vtbench.learning.policy import (
+    DiffusionPolicy,
+    DiffusionPolicyConfig,
+    ObservationConfig,
+    ObservationShapes,
+)
 
 
 @dataclass(frozen=True)
@@ -126,6 +131,11 @@ class RDPConfig:
     tokenizer: TokenizerConfig = TokenizerConfig()
     control_chunk: int = 24  # control-rate actions per plan (DP's 6 at 15 Hz)
 
+    @property
+    def observation(self) -> ObservationConfig:
+        """The slow policy's observation window (what the agent asks the env for)."""
+        return self.policy.observation
+
 
 class RDPPolicy(nn.Module):
     """Tokenizer + latent diffusion policy, trained in two stages and saved as one module.
@@ -142,6 +152,7 @@ class RDPPolicy(nn.Module):
     """
 
     STAGES = ("tokenizer", "policy")
+    config_class = RDPConfig
 
     def __init__(self, config: RDPConfig, shapes: ObservationShapes, action_dim: int = 7):
         super().__init__()
@@ -164,7 +175,29 @@ class RDPPolicy(nn.Module):
         self.tokenizer = AsymmetricTokenizer(action_dim, touch_dim, tok)
         self.register_buffer("latent_lo", -torch.ones(tok.latent_dim))
         self.register_buffer("latent_hi", torch.ones(tok.latent_dim))
-        self.stage = "tokenizer"
+        # The training stage, saved with the weights: a checkpoint of either stage samples as
+        # that stage does (reconstruction, or codes sampled from the window).
+        self.register_buffer("stage_index", torch.tensor(0))
+
+    @staticmethod
+    def window_kwargs(config: RDPConfig, state_columns=None, action_key: str = "action") -> dict:
+        """The slow policy's window with a control-rate chunk and the touch at each of its
+        steps (the decoder's input)."""
+        return {
+            **DiffusionPolicy.window_kwargs(config.policy, state_columns, action_key),
+            "action_chunk": config.control_chunk,
+            "chunk_hz": 60.0,
+            "tactile_at_actions": True,
+        }
+
+    @property
+    def stage(self) -> str:
+        return self.STAGES[int(self.stage_index)]
+
+    @property
+    def encoder(self):
+        """The slow policy's observation encoder (its PCA encoders also embed the decoder's touch)."""
+        return self.policy.encoder
 
     @property
     def tactile_keys(self) -> tuple[str, ...]:
@@ -179,7 +212,7 @@ class RDPPolicy(nn.Module):
             from vtbench.core.errors import unknown_name
 
             raise unknown_name("RDP training stage", stage, self.STAGES)
-        self.stage = stage
+        self.stage_index.fill_(self.STAGES.index(stage))
         self.tokenizer.requires_grad_(stage == "tokenizer")
         self.policy.requires_grad_(stage == "policy")
 
@@ -229,6 +262,16 @@ class RDPPolicy(nn.Module):
         return self.policy.loss(latent_batch, generator)
 
     @torch.no_grad()
+    def plan_latents(
+        self,
+        batch: dict[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> torch.Tensor:
+        """The slow plan: latent codes (B, control_chunk / 4, L) sampled from the window."""
+        return self.latents(self.policy.sample(batch, generator, steps))
+
+    @torch.no_grad()
     def sample(
         self,
         batch: dict[str, torch.Tensor],
@@ -239,6 +282,6 @@ class RDPPolicy(nn.Module):
         if self.stage == "tokenizer":
             latents, _ = self.tokenizer.encode(batch["action"])
         else:
-            latents = self.latents(self.policy.sample(batch, generator, steps))
+            latents = self.plan_latents(batch, generator, steps)
         actions, _ = self.tokenizer.decode(latents, self.chunk_touch(batch))
         return actions

@@ -12,7 +12,6 @@ from vtbench.agents.registry import available_agents, get_agent_factory
 from vtbench.data.build import load_recipe
 from vtbench.learning.agent import DiffusionPolicyAgent
 from vtbench.learning.config import config_from_dict, config_to_dict
-from vtbench.learning.policy import DiffusionPolicyConfig
 
 # All committed checkpoints of dp, dp_tactile, dp_state and dp_tactile_state together.
 COMMITTED_LIMIT_MB = 40.0
@@ -47,10 +46,12 @@ def test_config_round_trips_and_names_its_agent(name):
     cls = LEARNED[name]
     assert cls.name == name
     config = cls.policy_config
-    assert config_from_dict(DiffusionPolicyConfig, config_to_dict(config)) == config
+    assert config_from_dict(cls.policy_class.config_class, config_to_dict(config)) == config
     obs = config.observation
     assert (obs.visual_frames, obs.tactile_frames, obs.proprio_samples) == (2, 8, 2)
-    assert config.chunk == 6
+    # The paper's chunk: 0.4 s, 6 actions at 15 Hz (RDP: 24 decoded at the control rate).
+    control_steps = config.control_chunk if hasattr(config, "control_chunk") else 4 * config.chunk
+    assert control_steps == 24
 
 
 COMMITTED = [

@@ -3,8 +3,10 @@ touch) and the two-stage policy around it."""
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
+from vtbench.baselines.rdp import RDPAgent
 from vtbench.baselines.rdp.modeling import (
     AsymmetricTokenizer,
     RDPConfig,
@@ -13,10 +15,10 @@ from vtbench.baselines.rdp.modeling import (
 )
 
 from vtbench.data.torch_dataset import AT_ACTIONS, WindowDataset
-from vtbench.learning.agent import tactile_fit_frames
-from vtbench.learning.config import MLPConfig, PCAConfig, UNetConfig
+from vtbench.learning.agent import LoadedPolicy, tactile_fit_frames
+from vtbench.learning.config import ImageEncoderConfig, MLPConfig, PCAConfig, UNetConfig
 from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig, ObservationShapes
-from vtbench.learning.trainer import collate
+from vtbench.learning.trainer import TrainConfig, collate
 
 SMALL = TokenizerConfig(latent_dim=4, hidden=16, gru_hidden=16)
 
@@ -141,3 +143,102 @@ def test_rdp_trains_its_tokenizer_then_its_latent_policy_on_control_rate_chunks(
             config.policy, observation=ObservationConfig(visual_keys=(), tactile_keys=())
         )
         RDPPolicy(dataclasses.replace(config, policy=no_touch), ObservationShapes())
+
+
+# -- the agent: two-stage training, checkpoints, the 15 Hz plan and the 60 Hz decoding ------------
+
+TINY_RDP = RDPConfig(
+    policy=DiffusionPolicyConfig(
+        observation=ObservationConfig(tactile_keys=("tactile_left", "tactile_right")),
+        image=ImageEncoderConfig(width=8, blocks=(1, 1), keypoints=8, out_dim=16, image_size=32),
+        pca=PCAConfig(components=3),
+        proprio=MLPConfig(hidden=(16,), out_dim=8),
+        unet=UNetConfig(down_dims=(16, 32), step_embed_dim=16),
+    ),
+    tokenizer=SMALL,
+)
+TINY_TRAIN = TrainConfig(steps=10, batch_size=8, checkpoint_every=5, eval_every=5, eval_windows=8)
+
+
+class TinyRDPAgent(RDPAgent):
+    name = "tiny_rdp"
+    policy_config = TINY_RDP
+    train_config = TINY_TRAIN
+    tokenizer_train_config = dataclasses.replace(TINY_TRAIN, steps=6)
+    checkpoint_dir = None
+
+
+@pytest.fixture(scope="module")
+def trained_rdp(probe_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("rdp_run")
+    with pytest.warns(UserWarning, match="no held-out"):
+        summary = TinyRDPAgent.train("probe", probe_dataset, out, progress=False)
+    return out, summary
+
+
+def test_rdp_trains_the_tokenizer_then_the_latent_policy_into_one_out(trained_rdp, probe_dataset):
+    out, summary = trained_rdp
+    assert summary["steps"] == 10 and summary["tokenizer"]["steps"] == 6
+    tok = LoadedPolicy(out / "tokenizer" / "model.pt", RDPPolicy)
+    final = LoadedPolicy(out / "model.pt", RDPPolicy)
+    assert (tok.policy.stage, final.policy.stage) == ("tokenizer", "policy")
+    # Stage 2 never trained the tokenizer: the policy's decoder is stage 1's EMA decoder (to the
+    # float16 storage's precision; averaging a constant leaves rounding-level drift).
+    for key, value in tok.policy.tokenizer.state_dict().items():
+        torch.testing.assert_close(
+            final.policy.tokenizer.state_dict()[key], value, rtol=2e-3, atol=1e-4
+        )
+    assert not torch.equal(final.policy.latent_lo, -torch.ones_like(final.policy.latent_lo))
+    # Resuming a finished run trains nothing more and names both stages.
+    with pytest.warns(UserWarning, match="no held-out"):
+        again = TinyRDPAgent.train("probe", probe_dataset, out, resume=True, progress=False)
+    assert again["steps"] == 10 and again["tokenizer"]["steps"] == 6
+    with pytest.raises(ValueError, match="names no config section"):
+        TinyRDPAgent.train("probe", probe_dataset, out, overrides={"trian.steps": 3})
+
+
+def test_a_touch_change_between_plans_changes_the_next_action_only(trained_rdp):
+    """RDP's claim: the decoder reacts to touch at the control rate. Touch changed at a control
+    step that is not a plan step changes that step's action and none before it, with the same
+    plans; decoding from the plan-time touch (the mechanism removed) would not."""
+    import gymnasium as gym
+
+    from vtbench.agents.protocol import episode_spec
+
+    out, _ = trained_rdp
+    env = gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=32)
+    obs0, _ = env.reset(seed=3)
+    frames = [obs0]
+    for _ in range(6):
+        obs, *_ = env.step(np.zeros(7, np.float32))
+        frames.append(obs)
+    env_spec = episode_spec(env)
+    env.close()
+
+    def actions(pressed_at=None):
+        agent = TinyRDPAgent(checkpoint=out / "model.pt")
+        agent.reset(env_spec, 3)
+        acts = []
+        for t, frame in enumerate(frames):
+            if t == pressed_at:
+                frame = {**frame, "tactile_left": frame["tactile_left"] + 0.5}
+            acts.append(agent.act(frame))
+        return np.stack(acts), agent.plans
+
+    plain, plans = actions()
+    pressed, plans_pressed = actions(pressed_at=2)
+    assert plans == plans_pressed == 2  # plans at steps 0 and 4
+    assert np.array_equal(plain[:2], pressed[:2])
+    assert not np.allclose(plain[2], pressed[2])
+    agent = TinyRDPAgent(checkpoint=out / "tokenizer" / "model.pt")
+    agent.reset(env_spec, 0)
+    with pytest.raises(ValueError, match="tokenizer stage only"):
+        agent.act(frames[0])
+
+
+def test_an_agent_without_trained_checkpoints_says_how_to_train_them(tmp_path):
+    class Untrained(TinyRDPAgent):
+        checkpoint_dir = tmp_path / "checkpoints"
+
+    with pytest.raises(FileNotFoundError, match="vtbench train --agent tiny_rdp --task FAMILY"):
+        Untrained()

@@ -21,7 +21,9 @@ called with the observation window and returns ``chunk_len=6`` actions at ``chun
 plan executes the chunk interpolated at ``t_plan + j / control_hz``: linearly for translation and
 gripper, by spherical interpolation of the rotations for the axis-angle part. Past the last chunk
 entry the last action is held. Every control step the agent returns
-``clip(slow + residual_scale * correct(obs, slow), -1, 1)``.
+``clip(slow + residual_scale * correct(obs, slow), -1, 1)``. A plan that is not an action chunk
+(RDP's latent codes, decoded every control step with that step's touch) overrides
+:meth:`ChunkedAgent.schedule` and :meth:`ChunkedAgent.slow_action`.
 
 Observation window (the paper's: 2 visual frames, the 8 tactile frames of the same window, 2
 proprioceptive samples): :class:`ObservationHistory` keeps the last control steps' observations and
@@ -239,6 +241,21 @@ class ChunkedAgent:
         """Returns a chunk of actions, shape (k, 7), at ``chunk_hz``; ``chunk[0]`` is for now."""
         raise NotImplementedError
 
+    def schedule(self, plan: Any) -> Any:
+        """What the control steps until the next plan read (:meth:`slow_action`): by default
+        ``plan``, a (k, 7) chunk at ``chunk_hz``, interpolated to ``replan_every`` actions at the
+        control rate. A policy whose plan is not an action chunk (a latent code decoded per
+        control step, as RDP's) overrides this and :meth:`slow_action`."""
+        chunk = np.asarray(plan, dtype=np.float64)
+        if chunk.ndim == 1:
+            chunk = chunk[None]
+        return interpolate_chunk(chunk, self.chunk_hz, self.control_hz, self.replan_every)
+
+    def slow_action(self, obs: dict[str, np.ndarray], j: int) -> np.ndarray:
+        """The action of the ``j``-th control step since the plan, before the residual; it may
+        read this step's observation (a fast decoder does)."""
+        return self._slow[j]
+
     def correct(self, obs: dict[str, np.ndarray], slow_action: np.ndarray) -> np.ndarray:
         """Returns a residual (7,) added, times ``residual_scale``, to this step's slow action."""
         return np.zeros(7)
@@ -266,14 +283,12 @@ class ChunkedAgent:
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         self.history.push(obs)
         if self._slow is None or self._since_plan >= self.replan_every:
-            chunk = np.asarray(self.plan(self.history.window()), dtype=np.float64)
-            if chunk.ndim == 1:
-                chunk = chunk[None]
-            horizon = max(self.replan_every, 1)
-            self._slow = interpolate_chunk(chunk, self.chunk_hz, self.control_hz, horizon)
+            self._slow = self.schedule(self.plan(self.history.window()))
             self._since_plan = 0
             self.plans += 1
-        slow = self._slow[self._since_plan]
+        slow = np.asarray(self.slow_action(obs, self._since_plan), dtype=np.float64)
+        if slow.shape != (7,):
+            raise ValueError(f"slow_action() must return shape (7,), got {slow.shape}")
         residual = np.asarray(self.correct(obs, slow.copy()), dtype=np.float64)
         if residual.shape != (7,):
             raise ValueError(f"correct() must return shape (7,), got {residual.shape}")

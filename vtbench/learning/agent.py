@@ -26,6 +26,7 @@ import hashlib
 import json
 import shutil
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -55,24 +56,29 @@ TACTILE_INPUTS = ("observed", "mean")
 
 
 class LoadedPolicy:
-    """One checkpoint's policy (EMA weights, eval mode), normaliser and training context."""
+    """One checkpoint's policy (EMA weights, eval mode), normaliser and training context.
 
-    def __init__(self, path: Path):
+    ``policy_class`` is the module the checkpoint holds (:class:`DiffusionPolicy`, or another
+    policy built as ``policy_class(config, shapes)`` from its ``config_class``) whose config has
+    an ``observation`` (:class:`ObservationConfig`)."""
+
+    def __init__(self, path: Path, policy_class: type = DiffusionPolicy):
         from vtbench.data.torch_dataset import Normalizer
 
         self.checkpoint = load_model_checkpoint(path)
         configs = self.checkpoint.configs
         try:
             policy = copy.deepcopy(configs["policy"])
-            # Checkpoints written before observations were mapped linearly clipped them.
-            policy["observation"].setdefault("clip_observations", True)
-            self.config = config_from_dict(DiffusionPolicyConfig, policy)
+            if "observation" in policy:
+                # Checkpoints written before observations were mapped linearly clipped them.
+                policy["observation"].setdefault("clip_observations", True)
+            self.config = config_from_dict(policy_class.config_class, policy)
             self.shapes = config_from_dict(ObservationShapes, configs["shapes"])
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(
-                f"checkpoint {path} is not a diffusion-policy checkpoint: {exc!r}"
+                f"checkpoint {path} is not a {policy_class.__name__} checkpoint: {exc!r}"
             ) from exc
-        self.policy = DiffusionPolicy(self.config, self.shapes)
+        self.policy = policy_class(self.config, self.shapes)
         self.policy.load_state_dict(self.checkpoint.state_dict)
         self.policy.eval().requires_grad_(False)
         self.normalizer = Normalizer(
@@ -102,6 +108,20 @@ class LoadedPolicy:
         return self.checkpoint.context
 
 
+@dataclass(frozen=True)
+class TrainingRun:
+    """What one training run of one family is built from (:meth:`DiffusionPolicyAgent.train`)."""
+
+    policy: Any  # the policy's config, overrides applied
+    train: TrainConfig
+    train_set: Any  # WindowDataset
+    val_set: Any
+    shapes: ObservationShapes
+    context: TrainingContext
+    extra: dict[str, Any]
+    overrides: dict[str, Any]
+
+
 def checkpoint_files(checkpoint: str | Path) -> list[Path]:
     path = Path(checkpoint)
     if path.is_dir():
@@ -114,24 +134,6 @@ def checkpoint_files(checkpoint: str | Path) -> list[Path]:
     return [path]
 
 
-def window_kwargs(
-    config: DiffusionPolicyConfig, state_columns=None, action_key: str = "action"
-) -> dict[str, Any]:
-    """The :class:`WindowDataset` arguments of a policy's training windows."""
-    obs = config.observation
-    return dict(
-        visual_keys=obs.visual_keys,
-        tactile_keys=obs.tactile_keys,
-        proprio_key=obs.proprio_key,
-        visual_frames=obs.visual_frames,
-        tactile_frames=obs.tactile_frames,
-        proprio_samples=obs.proprio_samples,
-        action_chunk=config.chunk,
-        state_columns=state_columns,
-        action_key=action_key,
-    )
-
-
 class DiffusionPolicyAgent(ChunkedAgent):
     """Base of the diffusion-policy agents; see the module docstring."""
 
@@ -139,6 +141,10 @@ class DiffusionPolicyAgent(ChunkedAgent):
     policy_config: ClassVar[DiffusionPolicyConfig] = DiffusionPolicyConfig()
     train_config: ClassVar[TrainConfig] = TrainConfig()
     checkpoint_dir: ClassVar[Path | None] = None  # the agent folder's committed checkpoints
+    # The module its checkpoints hold, built as policy_class(policy_config, shapes).
+    policy_class: ClassVar[type] = DiffusionPolicy
+    # The config sections ``overrides`` may address (``--set <section>.<field>=...``).
+    config_sections: ClassVar[tuple[str, ...]] = ("policy", "train")
     inference_steps: ClassVar[int | None] = None  # DDIM steps at run time (None: the checkpoint's)
     # Whether its tactile encoder reads any sensor's lattice (an implicit decoder's does); PCA and
     # lattice convolutions do not, so a transfer-sensor evaluation of them is refused.
@@ -165,11 +171,16 @@ class DiffusionPolicyAgent(ChunkedAgent):
         source = checkpoint if checkpoint is not None else self.checkpoint_dir
         if source is None:
             raise ValueError(f"agent {self.name!r} needs a checkpoint (file or directory)")
+        if checkpoint is None and not any(Path(source).glob(f"*{CHECKPOINT_SUFFIX}")):
+            raise FileNotFoundError(
+                f"agent {self.name!r} has no trained checkpoints in {source} yet; train one per "
+                f"task family with: vtbench train --agent {self.name} --task FAMILY --install"
+            )
         self.checkpoint_given = checkpoint
         self.checkpoint_source = Path(source)
         self.models: dict[str, LoadedPolicy] = {}
         for path in checkpoint_files(self.checkpoint_source):
-            loaded = LoadedPolicy(path)
+            loaded = LoadedPolicy(path, self.policy_class)
             families = loaded.context.family
             for fam in families if isinstance(families, tuple) else (families,):
                 self.models.setdefault(fam, loaded)
@@ -291,10 +302,27 @@ class DiffusionPolicyAgent(ChunkedAgent):
         """Trains this agent's policy on one family's demonstration set (see the module doc).
 
         ``overrides`` maps dotted config paths to values, ``policy.<field>...`` for the
-        :class:`DiffusionPolicyConfig` and ``train.<field>...`` for the :class:`TrainConfig`
-        (e.g. ``{"train.optim.lr": 1e-4, "policy.image.blocks": [1, 1, 1, 1]}``): ablations
-        without editing the agent folder; the checkpoint records the configs used.
+        policy's config and ``train.<field>...`` for the :class:`TrainConfig` (e.g.
+        ``{"train.optim.lr": 1e-4, "policy.image.blocks": [1, 1, 1, 1]}``): ablations without
+        editing the agent folder; the checkpoint records the configs used.
         """
+        run = cls.prepare_training(family, data, steps, seed, overrides)
+        policy = cls.build_policy(run)
+        summary = cls.fit(run, policy, Path(out), resume, progress)
+        if install:
+            summary["installed"] = str(cls.install(Path(out) / MODEL_NAME, family))
+        return summary
+
+    @classmethod
+    def prepare_training(
+        cls,
+        family: str,
+        data: str | Path,
+        steps: int | None = None,
+        seed: int | None = None,
+        overrides: dict[str, Any] | None = None,
+    ) -> TrainingRun:
+        """The configs (overrides applied), train / held-out windows, shapes and context of a run."""
         import dataclasses
 
         from vtbench.data import store
@@ -309,6 +337,14 @@ class DiffusionPolicyAgent(ChunkedAgent):
             )
         if meta.get("task") != family:
             raise ValueError(f"{data} holds {meta.get('task')!r} demonstrations, not {family!r}")
+        unknown = sorted(
+            k for k in (overrides or {}) if k.split(".", 1)[0] not in cls.config_sections
+        )
+        if unknown:
+            raise ValueError(
+                f"override {unknown[0]!r} names no config section of agent {cls.name!r} "
+                f"(sections: {', '.join(cls.config_sections)})"
+            )
         pc = with_overrides(cls.policy_config, "policy", overrides)
         cfg = with_overrides(cls.train_config, "train", overrides)
         if steps is not None:
@@ -330,7 +366,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             state_fields = tuple(task.observable_fields)
             state_columns = task.observable_columns()
             state_size = task.privileged_layout.size
-        kwargs = window_kwargs(pc, state_columns, cfg.action_key)
+        kwargs = cls.policy_class.window_kwargs(pc, state_columns, cfg.action_key)
         train_set = WindowDataset(data, "train", **kwargs)
         held_out = bool(dataset_files(data, "test"))
         if not held_out:
@@ -356,9 +392,6 @@ class DiffusionPolicyAgent(ChunkedAgent):
                 f"{data}'s privileged vectors have {first.streams['privileged'].data.shape[1]} "
                 f"values; task {family!r}'s layout has {state_size}: rebuild the set"
             )
-        torch.manual_seed(cfg.seed)  # the initial weights
-        policy = DiffusionPolicy(pc, shapes)
-        policy.fit(tactile_fit_frames(train_set, cfg.seed))
         context = TrainingContext(
             family=family,
             sensor=collection.get("sensor", ""),
@@ -374,21 +407,34 @@ class DiffusionPolicyAgent(ChunkedAgent):
             "val_episodes": len(val_set.files),
             "held_out": held_out,
         }
+        return TrainingRun(pc, cfg, train_set, val_set, shapes, context, extra, overrides or {})
+
+    @classmethod
+    def build_policy(cls, run: TrainingRun) -> torch.nn.Module:
+        """The untrained policy (seeded initial weights), its PCA tactile encoders fitted."""
+        torch.manual_seed(run.train.seed)
+        policy = cls.policy_class(run.policy, run.shapes)
+        policy.fit(tactile_fit_frames(run.train_set, run.train.seed))
+        return policy
+
+    @classmethod
+    def fit(
+        cls, run: TrainingRun, policy: torch.nn.Module, out: Path, resume: bool, progress: bool
+    ) -> dict[str, Any]:
+        """Trains ``policy`` into ``out`` (one :class:`Trainer` run); a policy trained in stages
+        overrides this."""
         trainer = Trainer(
             policy,
-            train_set,
-            val_set,
-            cfg,
+            run.train_set,
+            run.val_set,
+            run.train,
             out,
-            context,
-            {"policy": pc, "shapes": shapes},
-            extra,
+            run.context,
+            {"policy": run.policy, "shapes": run.shapes},
+            run.extra,
             progress,
         )
-        summary = trainer.run(resume=resume)
-        if install:
-            summary["installed"] = str(cls.install(Path(out) / MODEL_NAME, family))
-        return summary
+        return trainer.run(resume=resume)
 
     @classmethod
     def sweep_inference_steps(
@@ -405,12 +451,13 @@ class DiffusionPolicyAgent(ChunkedAgent):
         from vtbench.data.torch_dataset import WindowDataset, dataset_files
         from vtbench.learning.trainer import collate, eval_indices, held_out_rmse
 
-        loaded = LoadedPolicy(Path(model))
+        loaded = LoadedPolicy(Path(model), cls.policy_class)
         obs = loaded.config.observation
         split = "test" if dataset_files(data, "test") else "train"
         cfg = config_from_dict(TrainConfig, loaded.checkpoint.configs["train"])
         columns = loaded.state_columns if obs.reads_object_state else None
-        val = WindowDataset(data, split, **window_kwargs(loaded.config, columns, cfg.action_key))
+        kwargs = cls.policy_class.window_kwargs(loaded.config, columns, cfg.action_key)
+        val = WindowDataset(data, split, **kwargs)
         idx = eval_indices(cfg, len(val))
         one = collate(val, idx[:1])
         rows = []

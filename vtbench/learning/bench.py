@@ -110,7 +110,7 @@ def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: in
     from vtbench.agents.checkpoint import TrainingContext
     from vtbench.agents.registry import get_agent_factory
     from vtbench.data.torch_dataset import WindowDataset
-    from vtbench.learning.agent import tactile_fit_frames, window_kwargs
+    from vtbench.learning.agent import tactile_fit_frames
     from vtbench.learning.augment import random_crop
     from vtbench.learning.policy import DiffusionPolicy, ObservationShapes
     from vtbench.learning.trainer import Trainer, batch_indices, collate, step_generator
@@ -120,7 +120,7 @@ def profile_train_step(agent: str, data: str | Path, steps: int = 20, warmup: in
     if pc.observation.reads_object_state:
         raise ValueError(f"{agent} reads the object state: profile a camera agent")
     torch.set_num_threads(cfg.threads)
-    ds = WindowDataset(data, "train", **window_kwargs(pc, None, cfg.action_key))
+    ds = WindowDataset(data, "train", **DiffusionPolicy.window_kwargs(pc, None, cfg.action_key))
     shapes = ObservationShapes(image_size=ds[0][pc.observation.visual_keys[0]].shape[-1])
     torch.manual_seed(cfg.seed)
     policy = DiffusionPolicy(pc, shapes)

@@ -245,6 +245,8 @@ class ObservationEncoder(nn.Module):
 class DiffusionPolicy(nn.Module):
     """Observation encoder + conditional U-Net: DDPM loss in training, DDIM chunks at run time."""
 
+    config_class = DiffusionPolicyConfig
+
     def __init__(self, config: DiffusionPolicyConfig, shapes: ObservationShapes):
         super().__init__()
         self.config, self.shapes = config, shapes
@@ -268,6 +270,24 @@ class DiffusionPolicy(nn.Module):
         aux = self.encoder.object_state_loss(images, batch[OBJECT_STATE_KEY])
         weight = self.config.observation.object_state_aux
         return {"loss": diffusion + weight * aux, "diffusion": diffusion, "object_state": aux}
+
+    @staticmethod
+    def window_kwargs(
+        config: DiffusionPolicyConfig, state_columns=None, action_key: str = "action"
+    ) -> dict[str, Any]:
+        """The :class:`WindowDataset` arguments of this policy's training windows."""
+        obs = config.observation
+        return dict(
+            visual_keys=obs.visual_keys,
+            tactile_keys=obs.tactile_keys,
+            proprio_key=obs.proprio_key,
+            visual_frames=obs.visual_frames,
+            tactile_frames=obs.tactile_frames,
+            proprio_samples=obs.proprio_samples,
+            action_chunk=config.chunk,
+            state_columns=state_columns,
+            action_key=action_key,
+        )
 
     @torch.no_grad()
     def sample(
