@@ -109,7 +109,17 @@ def test_a_merge_refuses_another_checkpoint_or_another_episode(board):
     b["agent"]["training"] = {"probe": {"sha256": "b" * 64}}
     with pytest.raises(ValueError, match="family 'probe' was run with checkpoint aaaa"):
         leaderboard.merge_results(a, b)
-    b["agent"]["training"] = a["agent"]["training"]
+    # A family neither run evaluated may differ (its file was re-trained in between); the
+    # merged file names the model of each family from the run that evaluated it.
+    a["agent"]["training"]["grasp"] = {"sha256": "c" * 64}
+    b["agent"]["training"] = {"probe": {"sha256": "a" * 64}, "grasp": {"sha256": "d" * 64}}
+    merged = leaderboard.merge_results(a, b)
+    assert merged["agent"]["training"]["probe"]["sha256"] == "a" * 64
+    other = json.loads(json.dumps(b))
+    other["work_list"]["tasks"], other["records"] = ["grasp"], []
+    other["agent"]["training"]["probe"] = {"sha256": "e" * 64}  # re-trained, not re-run here
+    merged = leaderboard.merge_results(a, other)
+    assert merged["agent"]["training"]["probe"]["sha256"] == "a" * 64
     b["records"][0]["steps"] += 1
     with pytest.raises(ValueError, match="differs between the two runs"):
         leaderboard.merge_results(a, b)

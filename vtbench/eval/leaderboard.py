@@ -216,7 +216,8 @@ def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
     An episode is a function of its work item and the model of its family, so runs of the
     same checkpoints on different families join into one row: the agent (name, options,
     checkpoint), the protocol hash and the work-list overrides must agree, and every family both
-    runs hold must come from the same checkpoint file (its sha256 in ``agent.training``). An
+    runs evaluated must come from the same checkpoint file (its sha256 in ``agent.training``);
+    the merged ``agent.training`` names each family's model from the run that evaluated it. An
     episode in both must be the same episode. The merged file lists its parts (tasks, episodes,
     commit, checkpoint-folder hash) under ``merged_from``; its table is recomputed from the
     records over the union of the tasks.
@@ -237,15 +238,22 @@ def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
             f"cannot merge runs with different overrides ({base['work_list']['overrides']} vs "
             f"{add['work_list']['overrides']})"
         )
-    training = dict(a.get("training") or {})
-    for fam, t in (b.get("training") or {}).items():
-        if fam in training and training[fam].get("sha256") != t.get("sha256"):
+    # A family's model matters where a run evaluated it: the merged file names, per family, the
+    # checkpoint of the run that holds its episodes (one family re-trained and re-run joins the
+    # others' committed episodes; a folder's other files may have changed in between).
+    ran_a, ran_b = set(base["work_list"]["tasks"]), set(add["work_list"]["tasks"])
+    train_a, train_b = a.get("training") or {}, b.get("training") or {}
+    training = {}
+    for fam in sorted({*train_a, *train_b}):
+        ta, tb = train_a.get(fam), train_b.get(fam)
+        if fam in ran_a and fam in ran_b and (ta or {}).get("sha256") != (tb or {}).get("sha256"):
             raise ValueError(
-                f"family {fam!r} was run with checkpoint {str(training[fam].get('sha256'))[:12]} "
-                f"in one file and {str(t.get('sha256'))[:12]} in the other: its episodes are "
-                f"of another model; re-run that family alone and add it without --merge"
+                f"family {fam!r} was run with checkpoint {str((ta or {}).get('sha256'))[:12]} "
+                f"in one file and {str((tb or {}).get('sha256'))[:12]} in the other: its "
+                f"episodes are of another model; re-run that family alone and add it without "
+                f"--merge"
             )
-        training[fam] = t
+        training[fam] = ta if fam in ran_a and fam not in ran_b else (tb or ta)
     records = {r["key"]: r for r in base["records"]}
     for r in add["records"]:
         old = records.get(r["key"])
