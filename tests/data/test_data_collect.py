@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-import h5py  # noqa: F401  (a declared dependency: fail, never skip)
+import h5py  # a declared dependency: fail, never skip
 import numpy as np
 import pytest
 
@@ -361,3 +361,22 @@ def test_dart_collection_executes_noisy_actions_and_records_the_expert_label(tmp
         WindowDataset(tmp_path / "a", None, tactile_keys=(), action_key="no_such_label")
     with pytest.raises(ValueError, match="dart_noise"):
         C.collect(C.CollectConfig(out=str(tmp_path / "c"), dart_noise=-1.0, **kw))
+
+
+def test_a_set_collected_with_the_wrench_records_it_every_step_and_replays_it(tmp_path):
+    """The wrist wrench (env kwarg ``wrench``) is a per-step stream: recorded with every control
+    step, checked by verify (an episode whose env gave it may not lack it) and replayed exactly."""
+    from vtbench.data.replay import replay_dataset
+
+    kw = dict(task="probe", objects="box", episodes=1, image_size=32, progress=False)
+    C.collect(C.CollectConfig(out=str(tmp_path / "w"), env_kwargs={"wrench": True}, **kw))
+    (path,) = store.episode_files(tmp_path / "w")
+    ep = episode_file.load_episode(path, state=False)
+    wrench = ep.streams["wrench"].data
+    assert wrench.shape == (ep.n_steps + 1, 6) and np.abs(wrench[:, 2]).max() > 0.5
+    assert verify.verify_episode(path) == []
+    (report,) = replay_dataset(tmp_path / "w", check=True, progress=False)
+    assert report.passed and report.streams["wrench"].equal
+    with h5py.File(path, "r+") as f:
+        del f["streams/wrench"]
+    assert "missing stream 'wrench'" in verify.verify_episode(path)

@@ -32,6 +32,7 @@ from vtbench.sensors.tactile import TactileSensor
 from vtbench.sim.arena import PhysicsConfig, new_arena, physics_step
 from vtbench.sim.contacts import ContactForces
 from vtbench.sim.embodiments import make_embodiment
+from vtbench.sim.wrench import WRENCH_BOUND_N, WRENCH_BOUND_NM, WristWrench
 
 OBS_MODES = ("state", "tactile", "rgb_tactile", "all")
 TACTILE_BOUND_MM = 10.0
@@ -64,7 +65,8 @@ class VTEnv(gym.Env):
     Create it through the registry: ``gym.make("VT-Wipe-v0", embodiment="tacumi", sensor="xense")``.
     Env kwargs: ``embodiment`` (xarm7 | tacumi), ``sensor`` (xense | gelsight_mini | tac3d),
     ``obs_mode`` (state | tactile | rgb_tactile | all), ``image_size`` (int or (h, w)),
-    ``privileged`` (add the task's object/tool state), ``camera_hz``, ``render_mode``
+    ``privileged`` (add the task's object/tool state), ``wrench`` (add the wrist force/torque
+    sensor's 6-D reading, :mod:`vtbench.sim.wrench`; in ``all`` too), ``camera_hz``, ``render_mode``
     ("rgb_array"), ``reward_mode`` ("staged": the staged dense terms of :mod:`vtbench.core.reward`;
     "progress": only the task's progress term, the reward without staging). Every other kwarg goes to the task's ``Config`` dataclass. Episodes are limited
     by the TimeLimit wrapper ``gym.make`` adds (the task's ``max_episode_steps``).
@@ -80,6 +82,7 @@ class VTEnv(gym.Env):
         obs_mode: str = "rgb_tactile",
         image_size: int | tuple[int, int] = 96,
         privileged: bool = False,
+        wrench: bool = False,
         max_episode_steps: int | None = None,
         camera_hz: float = 15.0,
         control_hz: float = 60.0,
@@ -104,6 +107,7 @@ class VTEnv(gym.Env):
         self.task = task_cls(_make_config(task_cls, task_kwargs))
         self.obs_mode = obs_mode
         self.privileged_obs = privileged or obs_mode == "all"
+        self.wrench_obs = bool(wrench) or obs_mode == "all"
         self.render_mode = render_mode
         self.tactile_spec = get_sensor(sensor)
         self.physics = PhysicsConfig(
@@ -129,6 +133,7 @@ class VTEnv(gym.Env):
         self._ctrl_prev = self.data.ctrl.copy()
         self.embodiment.bind(self.model)
         self.sensor = TactileSensor(self.model, self.tactile_spec, names)
+        self.wrist_wrench = WristWrench(self.model, names.hand_body)
         self.scene.sensor = self.sensor
         self.scene.contacts = ContactForces(self.model, self.data)
         self.task.bind(self.model, self.scene)
@@ -160,6 +165,7 @@ class VTEnv(gym.Env):
             "obs_mode": obs_mode,
             "image_size": list(self.image_size),
             "privileged": privileged,
+            "wrench": bool(wrench),
             "max_episode_steps": max_episode_steps,
             "camera_hz": camera_hz,
             "control_hz": control_hz,
@@ -190,6 +196,9 @@ class VTEnv(gym.Env):
         if self.obs_mode == "all":
             obs["rgb_third"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
             obs["depth_wrist"] = spaces.Box(0.0, DEPTH_FAR_M, (h, w), np.float32)
+        if self.wrench_obs:
+            bound = np.repeat([WRENCH_BOUND_N, WRENCH_BOUND_NM], 3).astype(np.float32)
+            obs["wrench"] = spaces.Box(-bound, bound, dtype=np.float32)
         size = self.task.privileged_layout.size
         if self.privileged_obs and size:
             obs["privileged"] = spaces.Box(-10.0, 10.0, (size,), np.float32)
@@ -211,7 +220,10 @@ class VTEnv(gym.Env):
         mujoco.mj_setConst(m, d)
         rng = self.np_random
         self._perturb_rng = np.random.default_rng(int(rng.integers(2**63)))
-        self._sensor_rng = np.random.default_rng(int(rng.integers(2**63)))
+        sensor_seed = int(rng.integers(2**63))
+        self._sensor_rng = np.random.default_rng(sensor_seed)
+        # Its own stream: the wrench's noise leaves every other draw of the episode as it was.
+        self._wrench_rng = np.random.default_rng([sensor_seed, 0x57])
         start = self.task.initial_tcp(rng)
         self.embodiment.place(m, d, start.pos, start.mat, start.width, start.finger_width)
         mujoco.mj_forward(m, d)
@@ -429,6 +441,10 @@ class VTEnv(gym.Env):
         for key in ("rgb_wrist", "rgb_third", "depth_wrist"):
             if key in self.observation_space.spaces:
                 obs[key] = self._frames[key].copy()
+        if self.wrench_obs:
+            w = self.wrist_wrench.read(self.scene.contacts, pos, mat, self._wrench_rng)
+            space = self.observation_space["wrench"]
+            obs["wrench"] = np.clip(w, space.low, space.high).astype(np.float32)
         if "privileged" in self.observation_space.spaces:
             obs["privileged"] = np.clip(
                 self.task.privileged(self.model, self.data), -10, 10
@@ -521,6 +537,7 @@ def _make_config(task_cls, kwargs: dict):
             "obs_mode",
             "image_size",
             "privileged",
+            "wrench",
             "max_episode_steps",
             "camera_hz",
             "control_hz",

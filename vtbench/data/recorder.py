@@ -61,7 +61,7 @@ class EpisodeRecorder:
         buf[1].append(step)
 
     def _observe(self, obs: dict, info: dict, step: int) -> None:
-        for key in ("proprio", "privileged"):
+        for key in ("proprio", "privileged", "wrench"):
             if key in obs:
                 self._push(key, obs[key], step)
         stamp = float(self.base.sensor.stamp)

@@ -113,6 +113,9 @@ def verify_episode(
         expect.update(action=n, reward=n)
         if "privileged" in streams:
             expect["privileged"] = n + 1
+        spec = attrs.get("spec_kwargs") or {}
+        if "wrench" in streams or spec.get("wrench") or spec.get("obs_mode") == "all":
+            expect["wrench"] = n + 1  # the env gave the wrist wrench: every step records it
         for name in expect:
             if name not in streams:
                 problems.append(f"missing stream {name!r}")

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 _COMPONENTS = np.arange(3)
+_TORQUES = np.arange(3, 6)
 
 
 class ContactForces:
@@ -27,6 +28,8 @@ class ContactForces:
         frame: (n, 3, 3) contact frames, normal first (rows are world-frame axes).
         pos: (n, 3) contact points (world, m).
         force: (n, 3) normal, tangent 1 and tangent 2 force (N) in the contact frame.
+        torque: (n, 3) torsional and the two rolling friction torques (N m) in the contact frame,
+            zero for contacts of ``condim`` 3 (torsional from ``condim`` 4, rolling from 6).
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
@@ -37,20 +40,23 @@ class ContactForces:
         self.frame = con.frame[:n].reshape(n, 3, 3)
         self.pos = con.pos[:n]
         self.force = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
         if n == 0:
             return
         if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
             if data.nefc == 0:  # no active constraint rows: every contact force is zero
                 return
             adr, dim = con.efc_address[:n], con.dim[:n]
-            rows = adr[:, None] + _COMPONENTS  # efc rows of normal, tangent 1, tangent 2
-            valid = (adr[:, None] >= 0) & (dim[:, None] > _COMPONENTS)
-            np.copyto(self.force, data.efc_force[np.where(valid, rows, 0)], where=valid)
+            for out, comps in ((self.force, _COMPONENTS), (self.torque, _TORQUES)):
+                rows = adr[:, None] + comps  # efc rows: normal, tangents / torsion, rolling
+                valid = (adr[:, None] >= 0) & (dim[:, None] > comps)
+                np.copyto(out, data.efc_force[np.where(valid, rows, 0)], where=valid)
         else:
             f6 = np.zeros(6)
             for i in range(n):
                 mujoco.mj_contactForce(model, data, i, f6)
                 self.force[i] = f6[:3]
+                self.torque[i] = f6[3:]
 
     def __len__(self) -> int:
         return len(self.geom1)

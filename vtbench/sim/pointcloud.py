@@ -1,0 +1,108 @@
+"""Point clouds from the wrist depth camera, the one helper agents and datasets share.
+
+``obs["depth_wrist"]`` (``obs_mode="all"``) holds, per pixel, the depth along the camera's
+optical axis in metres (MuJoCo's depth rendering). Back-projection inverts the pinhole model of
+:mod:`vtbench.sim.camera`: pixel ``(i, j)`` at depth ``d`` is the camera-frame point
+``((j + 0.5 - W / 2) d / f, -(i + 0.5 - H / 2) d / f, -d)`` (MuJoCo cameras look along -z). The
+points are then moved into the TCP frame through the camera's fixed mount (or into the world
+with the TCP pose as well), cropped to a box of that frame (the workspace: it drops the far
+table and the background at the depth limit), and resampled to a fixed count, as point-cloud
+encoders such as PointNet take a fixed-size set:
+
+* ``"random"``: a seeded uniform choice (with replacement only when fewer points survive the
+  crop);
+* ``"fps"``: farthest-point sampling from a seeded first point, which spreads the points over
+  the surface instead of following the pixel density (near surfaces cover more pixels).
+
+An empty crop gives ``n`` copies of the frame's origin and a ``valid`` mask of zeros, so a batch
+keeps its shape and a model can tell.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vtbench.sim.camera import CameraMount, PinholeCamera
+
+SAMPLERS = ("random", "fps")
+
+
+@dataclass(frozen=True)
+class PointCloudConfig:
+    """Which points to keep and how many (the workspace box is in the chosen frame, metres)."""
+
+    points: int = 1024
+    sampler: str = "fps"
+    frame: str = "tcp"  # "tcp" or "world"
+    box_min: tuple[float, float, float] = (-0.15, -0.15, -0.10)
+    box_max: tuple[float, float, float] = (0.15, 0.15, 0.25)
+    max_depth_m: float = 1.0  # beyond it a pixel is background
+
+
+def backproject(depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """Camera-frame points (H * W, 3) of a depth image (H, W), row-major."""
+    h, w = depth.shape
+    if (h, w) != (camera.height, camera.width):
+        raise ValueError(
+            f"depth image {w}x{h} does not match the camera's {camera.width}x{camera.height}"
+        )
+    f = camera.focal_px
+    j, i = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    d = np.asarray(depth, np.float64)
+    x = (j - w / 2.0) * d / f
+    y = -(i - h / 2.0) * d / f
+    return np.stack([x, y, -d], axis=-1).reshape(-1, 3)
+
+
+def farthest_point_indices(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` indices of ``points`` (m, 3), m >= n, by farthest-point sampling from a random start."""
+    chosen = np.empty(n, np.int64)
+    chosen[0] = rng.integers(len(points))
+    dist = np.sum((points - points[chosen[0]]) ** 2, axis=1)
+    for k in range(1, n):
+        chosen[k] = int(np.argmax(dist))
+        dist = np.minimum(dist, np.sum((points - points[chosen[k]]) ** 2, axis=1))
+    return chosen
+
+
+def point_cloud(
+    depth: np.ndarray,
+    camera: PinholeCamera,
+    mount: CameraMount,
+    tcp_pos: np.ndarray,
+    tcp_rot: np.ndarray,
+    rng: np.random.Generator,
+    config: PointCloudConfig = PointCloudConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """A fixed-size cloud (points, 3) float32 in the configured frame and its valid mask (points,).
+
+    ``mount`` is the wrist camera's pose in the TCP frame (:func:`vtbench.sim.camera.camera_mount`),
+    ``tcp_pos`` / ``tcp_rot`` the TCP's world pose (used for ``frame="world"``).
+    """
+    if config.sampler not in SAMPLERS:
+        from vtbench.core.errors import unknown_name
+
+        raise unknown_name("point-cloud sampler", config.sampler, SAMPLERS)
+    cam = backproject(depth, camera)
+    keep = (-cam[:, 2] > 1e-6) & (-cam[:, 2] < config.max_depth_m)
+    pts = mount.pos + cam[keep] @ mount.rot.T  # TCP frame
+    if config.frame == "world":
+        pts = np.asarray(tcp_pos, np.float64) + pts @ np.asarray(tcp_rot, np.float64).T
+    elif config.frame != "tcp":
+        from vtbench.core.errors import unknown_name
+
+        raise unknown_name("point-cloud frame", config.frame, ("tcp", "world"))
+    inside = np.all((pts >= config.box_min) & (pts <= config.box_max), axis=1)
+    pts = pts[inside]
+    n = config.points
+    if len(pts) == 0:
+        return np.zeros((n, 3), np.float32), np.zeros(n, bool)
+    if len(pts) < n:
+        idx = np.concatenate([np.arange(len(pts)), rng.integers(len(pts), size=n - len(pts))])
+    elif config.sampler == "fps":
+        idx = farthest_point_indices(pts, n, rng)
+    else:
+        idx = rng.choice(len(pts), n, replace=False)
+    return pts[idx].astype(np.float32), np.ones(n, bool)
