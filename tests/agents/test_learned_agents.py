@@ -49,8 +49,10 @@ def test_config_round_trips_and_names_its_agent(name):
     assert config_from_dict(cls.policy_class.config_class, config_to_dict(config)) == config
     obs = config.observation
     assert (obs.visual_frames, obs.tactile_frames, obs.proprio_samples) == (2, 8, 2)
-    # The paper's chunk: 0.4 s, 6 actions at 15 Hz (RDP: 24 decoded at the control rate).
-    control_steps = config.control_chunk if hasattr(config, "control_chunk") else 4 * config.chunk
+    # The paper's chunk: 0.4 s, 6 actions at 15 Hz (RDP: 24 decoded at the control rate); a
+    # policy wrapping the core's DiffusionPolicy holds its config as ``policy``.
+    core = getattr(config, "policy", config)
+    control_steps = config.control_chunk if hasattr(config, "control_chunk") else 4 * core.chunk
     assert control_steps == 24
 
 

@@ -21,6 +21,9 @@ One sample is anchored at a camera frame (control step t, a multiple of the came
 * ``object_state`` (when ``state_columns`` is given): the chosen columns of the ``privileged``
   stream (the task's observable object state, ``Task.observable_fields``) at the proprio steps,
   shape (2, k), min-max normalised like proprio: the input of the state-oracle policies;
+* ``force`` (``force_key="wrench"``): that per-step stream at the step after each action of the
+  chunk (the force the action leads to), min-max normalised, the last one held past the end: the
+  force label of policies that predict force with their actions (KineDex);
 * ``*_steps``: the control step of every entry, ``out_of_band`` / ``recovery`` labels at the 8
   tactile steps (when the dataset is labelled), and ``episode`` (index into ``dataset.files``).
 
@@ -56,6 +59,9 @@ from vtbench.learning.normalize import MinMaxNormalizer
 STATS_NAME = "norm_stats.json"
 STATS_VERSION = 1
 OBJECT_STATE_KEY = "object_state"  # the sample key of the observable object state
+FORCE_KEY = "force"  # the sample key of a force stream at the chunk's steps (force_key)
+# Per-step streams some sets record and whose min/max the statistics keep when they do.
+OPTIONAL_MINMAX_STREAMS = ("privileged", "wrench")
 AT_ACTIONS = "_at_actions"  # suffix of a tactile key's fields at the chunk's action steps
 
 
@@ -91,8 +97,8 @@ def fingerprint(root: str | Path, files: list[Path]) -> str:
 def compute_stats(
     files: list[Path], tactile_keys=None, proprio_key: str = "proprio"
 ) -> dict[str, Any]:
-    """min/max of actions, proprio and (where recorded) the privileged vector, per-channel
-    mean/std of each tactile key (float64 sums).
+    """min/max of actions, proprio and (where recorded) the privileged vector and the wrist
+    wrench, per-channel mean/std of each tactile key (float64 sums).
 
     ``tactile_keys=None``: every ``tactile*`` stream the episodes hold, so that the statistics
     saved beside a dataset serve any later choice of keys."""
@@ -105,8 +111,8 @@ def compute_stats(
     counts: dict[str, int] = {}
     for path in files:
         with episode_file.EpisodeFile(path) as ef:
-            for key in ("action", proprio_key, "privileged"):
-                if key == "privileged" and not ef.has(key):
+            for key in ("action", proprio_key, *OPTIONAL_MINMAX_STREAMS):
+                if key in OPTIONAL_MINMAX_STREAMS and not ef.has(key):
                     continue
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
@@ -125,8 +131,9 @@ def compute_stats(
         "action": {"min": lo["action"].tolist(), "max": hi["action"].tolist()},
         "proprio": {"min": lo[proprio_key].tolist(), "max": hi[proprio_key].tolist()},
     }
-    if "privileged" in lo:
-        stats["privileged"] = {"min": lo["privileged"].tolist(), "max": hi["privileged"].tolist()}
+    for key in OPTIONAL_MINMAX_STREAMS:
+        if key in lo:
+            stats[key] = {"min": lo[key].tolist(), "max": hi[key].tolist()}
     for key in sums:
         mean = sums[key] / counts[key]
         var = np.maximum(sqs[key] / counts[key] - mean * mean, 0.0)
@@ -139,10 +146,11 @@ def load_or_compute_stats(
     test_fraction: float = 0.1,
     stats_path: str | Path | None = None,
     tactile_keys=("tactile_left", "tactile_right"),
-    privileged: bool = False,
+    minmax_keys: tuple[str, ...] = (),
 ) -> tuple[dict, str]:
-    """(stats, source) with source "loaded", "computed" or "given"; ``privileged``: the caller
-    needs the privileged vector's statistics (a file written before they were kept is redone)."""
+    """(stats, source) with source "loaded", "computed" or "given"; ``minmax_keys``: optional
+    streams (:data:`OPTIONAL_MINMAX_STREAMS`) whose statistics the caller needs (a file written
+    before they were kept is redone)."""
     if stats_path is not None:
         data = json.loads(Path(stats_path).read_text())
         return data["stats"], "given"
@@ -154,7 +162,7 @@ def load_or_compute_stats(
     fp = fingerprint(root, train)
     if path.exists():
         data = json.loads(path.read_text())
-        needed = {*tactile_keys, *(("privileged",) if privileged else ())}
+        needed = {*tactile_keys, *minmax_keys}
         missing = sorted(needed - set(data.get("stats", {})))
         if data.get("fingerprint") != fp or data.get("version") != STATS_VERSION:
             warnings.warn(
@@ -191,7 +199,7 @@ class Normalizer:
     def __init__(self, stats: dict[str, Any], clip_observations: bool = False):
         self.stats = stats
         self.clip = bool(clip_observations)
-        keys = [k for k in ("action", "proprio", "privileged") if k in stats]
+        keys = [k for k in ("action", "proprio", *OPTIONAL_MINMAX_STREAMS) if k in stats]
         self._mm = {key: MinMaxNormalizer.from_stats(stats[key]) for key in keys}
         self._selected: dict[tuple, MinMaxNormalizer] = {}
         self._ms = {
@@ -203,25 +211,27 @@ class Normalizer:
             if k.startswith("tactile")
         }
 
-    def minmax(self, key: str, x: np.ndarray, columns=None) -> np.ndarray:
-        """``x`` min-max normalised with ``key``'s statistics (of ``columns`` only, when given:
-        ``x`` then holds just those columns)."""
+    def _minmax_of(self, key: str, columns=None):
         if key not in self._mm:
             raise KeyError(
                 f"no min-max statistics of {key!r} (have {sorted(self._mm)}); statistics written "
                 f"before the privileged vector was kept are recomputed when a dataset asks for it"
             )
         if columns is None:
-            norm = self._mm[key]
-        else:
-            cols = tuple(int(c) for c in columns)
-            norm = self._selected.get((key, cols))
-            if norm is None:
-                norm = self._selected[(key, cols)] = self._mm[key].select(cols)
-        return norm.normalize(np.asarray(x, np.float32), clip=self.clip)
+            return self._mm[key]
+        cols = tuple(int(c) for c in columns)
+        norm = self._selected.get((key, cols))
+        if norm is None:
+            norm = self._selected[(key, cols)] = self._mm[key].select(cols)
+        return norm
 
-    def unminmax(self, key: str, y: np.ndarray) -> np.ndarray:
-        return self._mm[key].unnormalize(np.asarray(y, np.float32))
+    def minmax(self, key: str, x: np.ndarray, columns=None) -> np.ndarray:
+        """``x`` min-max normalised with ``key``'s statistics (of ``columns`` only, when given:
+        ``x`` then holds just those columns)."""
+        return self._minmax_of(key, columns).normalize(np.asarray(x, np.float32), clip=self.clip)
+
+    def unminmax(self, key: str, y: np.ndarray, columns=None) -> np.ndarray:
+        return self._minmax_of(key, columns).unnormalize(np.asarray(y, np.float32))
 
     def standardize(self, key: str, x: np.ndarray) -> np.ndarray:
         mean, std = self._ms[key]
@@ -275,9 +285,11 @@ class WindowDataset(Dataset):
         state_columns: tuple[int, ...] | None = None,
         action_key: str = "action",
         tactile_at_actions: bool = False,
+        force_key: str | None = None,
     ):
         self.root = Path(root)
         self.action_key = action_key
+        self.force_key = force_key
         self.tactile_at_actions = bool(tactile_at_actions)
         self.files = dataset_files(self.root, split, test_fraction, failures)
         if not self.files:
@@ -296,6 +308,8 @@ class WindowDataset(Dataset):
         streams = (*self.visual_keys, *self.tactile_keys, proprio_key, "action", *labels)
         if self.state_columns is not None:
             streams = (*streams, "privileged")
+        if force_key is not None:
+            streams = (*streams, force_key)
         self.episodes = [episode_file.load_episode(p, streams, state=False) for p in self.files]
         first = self.episodes[0].attrs
         self.control_hz = float(first["control_hz"])
@@ -318,6 +332,12 @@ class WindowDataset(Dataset):
                     f"{ep.path} has no {action_key!r} stream to train on (an expert_action label "
                     f"is recorded by DART collection: vtbench collect --dart-noise S)"
                 )
+            if force_key is not None and force_key not in ep.streams:
+                raise ValueError(
+                    f"{ep.path} has no {force_key!r} stream, the force this policy learns to "
+                    f"predict (sets collected before the wrist wrench existed lack it; collect "
+                    f"with the env kwarg wrench=True)"
+                )
             if self.state_columns is not None and "privileged" not in ep.streams:
                 raise ValueError(
                     f"{ep.path} has no privileged stream; the object state is read from it "
@@ -332,7 +352,10 @@ class WindowDataset(Dataset):
                 test_fraction,
                 stats_path,
                 self.tactile_keys,
-                privileged=self.state_columns is not None,
+                minmax_keys=(
+                    *(("privileged",) if self.state_columns is not None else ()),
+                    *((force_key,) if force_key is not None else ()),
+                ),
             )
             self.normalizer = Normalizer(self.stats)
 
@@ -383,6 +406,12 @@ class WindowDataset(Dataset):
             a = self.normalizer.minmax("action", a)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))
         out["action_is_pad"] = torch.from_numpy(pad)
+        if self.force_key is not None:
+            # The force each action of the chunk leads to: the stream's sample after it.
+            f = ep.streams[self.force_key].at(np.minimum(asteps + 1, n))
+            if self.normalizer is not None:
+                f = self.normalizer.minmax(self.force_key, f)
+            out[FORCE_KEY] = torch.from_numpy(np.ascontiguousarray(f, np.float32))
         if self.tactile_at_actions:
             for key in self.tactile_keys:
                 x = ep.streams[key].at(np.minimum(asteps, n - 1))
