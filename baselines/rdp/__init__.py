@@ -28,7 +28,7 @@ from vtbench.baselines.rdp.modeling import RDPPolicy
 from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
 from vtbench.learning.config import with_overrides
 from vtbench.learning.policy import window_to_batch
-from vtbench.learning.trainer import TrainConfig, Trainer, collate
+from vtbench.learning.trainer import TrainConfig, collate
 
 LATENT_RANGE_WINDOWS = 4096  # training chunks whose codes set the latent range
 
@@ -85,19 +85,10 @@ class RDPAgent(DiffusionPolicyAgent):
         """Stage 1 trains the tokenizer into ``out/tokenizer``; its EMA weights then fix the
         codes' range on training chunks, and stage 2 trains the latent policy into ``out`` on
         the frozen tokenizer (both stages resume)."""
-        configs = {"policy": run.policy, "shapes": run.shapes}
         stage_cfg = with_overrides(cls.tokenizer_train_config, "tokenizer_train", run.overrides)
         policy.set_stage("tokenizer")
-        first = Trainer(
-            policy,
-            run.train_set,
-            run.val_set,
-            stage_cfg,
-            out / "tokenizer",
-            run.context,
-            configs,
-            {**run.extra, "stage": "tokenizer"},
-            progress,
+        first = cls.trainer(
+            run, policy, out / "tokenizer", progress, stage_cfg, {"stage": "tokenizer"}
         )
         tokenizer = first.run(resume=resume)
         policy.load_state_dict(first.ema.model.state_dict())
@@ -108,17 +99,8 @@ class RDPAgent(DiffusionPolicyAgent):
         )
         policy.fit_latent_range(chunks)
         policy.set_stage("policy")
-        second = Trainer(
-            policy,
-            run.train_set,
-            run.val_set,
-            run.train,
-            out,
-            run.context,
-            configs,
-            {**run.extra, "stage": "policy", "tokenizer_eval": tokenizer["eval"]},
-            progress,
-        )
+        extra = {"stage": "policy", "tokenizer_eval": tokenizer["eval"]}
+        second = cls.trainer(run, policy, out, progress, extra=extra)
         return {**second.run(resume=resume), "tokenizer": tokenizer}
 
 

@@ -10,22 +10,14 @@ import torch
 from vtbench.baselines.kinedex import KineDexAgent
 from vtbench.baselines.kinedex.modeling import KineDexConfig
 
+from tests.learning.test_policy_training import TINY as TINY_DP
 from vtbench.agents.protocol import episode_spec
 from vtbench.data import episode_file
 from vtbench.data.torch_dataset import FORCE_KEY, WindowDataset
-from vtbench.learning.config import ImageEncoderConfig, MLPConfig, PCAConfig, UNetConfig
-from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig
+from vtbench.learning.policy import ObservationConfig
 from vtbench.learning.trainer import TrainConfig
 
-TINY = KineDexConfig(
-    policy=DiffusionPolicyConfig(
-        observation=ObservationConfig(tactile_keys=("tactile_left", "tactile_right")),
-        image=ImageEncoderConfig(width=8, blocks=(1, 1), keypoints=8, out_dim=16, image_size=32),
-        pca=PCAConfig(components=3),
-        proprio=MLPConfig(hidden=(16,), out_dim=8),
-        unet=UNetConfig(down_dims=(16, 32), step_embed_dim=16),
-    )
-)
+TINY = KineDexConfig(policy=TINY_DP)  # the core tests' tiny DP+tactile
 
 
 class TinyKineDex(KineDexAgent):

@@ -14,9 +14,10 @@ from vtbench.baselines.rdp.modeling import (
     TokenizerConfig,
 )
 
+from tests.learning.test_policy_training import TINY
 from vtbench.data.torch_dataset import AT_ACTIONS, WindowDataset
 from vtbench.learning.agent import LoadedPolicy, tactile_fit_frames
-from vtbench.learning.config import ImageEncoderConfig, MLPConfig, PCAConfig, UNetConfig
+from vtbench.learning.config import MLPConfig, PCAConfig, UNetConfig
 from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig, ObservationShapes
 from vtbench.learning.trainer import TrainConfig, collate
 
@@ -147,16 +148,7 @@ def test_rdp_trains_its_tokenizer_then_its_latent_policy_on_control_rate_chunks(
 
 # -- the agent: two-stage training, checkpoints, the 15 Hz plan and the 60 Hz decoding ------------
 
-TINY_RDP = RDPConfig(
-    policy=DiffusionPolicyConfig(
-        observation=ObservationConfig(tactile_keys=("tactile_left", "tactile_right")),
-        image=ImageEncoderConfig(width=8, blocks=(1, 1), keypoints=8, out_dim=16, image_size=32),
-        pca=PCAConfig(components=3),
-        proprio=MLPConfig(hidden=(16,), out_dim=8),
-        unet=UNetConfig(down_dims=(16, 32), step_embed_dim=16),
-    ),
-    tokenizer=SMALL,
-)
+TINY_RDP = RDPConfig(policy=TINY, tokenizer=SMALL)  # the core tests' tiny DP+tactile
 TINY_TRAIN = TrainConfig(steps=10, batch_size=8, checkpoint_every=5, eval_every=5, eval_windows=8)
 
 

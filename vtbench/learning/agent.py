@@ -423,18 +423,31 @@ class DiffusionPolicyAgent(ChunkedAgent):
     ) -> dict[str, Any]:
         """Trains ``policy`` into ``out`` (one :class:`Trainer` run); a policy trained in stages
         overrides this."""
-        trainer = Trainer(
+        return cls.trainer(run, policy, out, progress).run(resume=resume)
+
+    @classmethod
+    def trainer(
+        cls,
+        run: TrainingRun,
+        policy: torch.nn.Module,
+        out: Path,
+        progress: bool,
+        config: TrainConfig | None = None,
+        extra: dict[str, Any] | None = None,
+    ) -> Trainer:
+        """The :class:`Trainer` of ``policy`` on the run's windows (``config`` / ``extra``: a
+        stage's own settings and checkpoint entries, default the run's)."""
+        return Trainer(
             policy,
             run.train_set,
             run.val_set,
-            run.train,
+            config if config is not None else run.train,
             out,
             run.context,
             {"policy": run.policy, "shapes": run.shapes},
-            run.extra,
+            {**run.extra, **(extra or {})},
             progress,
         )
-        return trainer.run(resume=resume)
 
     @classmethod
     def sweep_inference_steps(
