@@ -1,8 +1,9 @@
 """kinedex: KineDex, the paper's baseline that predicts contact force with its actions and
 tracks it by force control at execution.
 
-:mod:`.modeling` holds the policy (one diffusion policy over the action chunk and the wrist
-force each action leads to), :mod:`.configuration` its sizes and the admittance law. Every 4
+The policy is the learning core's :class:`vtbench.learning.force.ActionForcePolicy` (one
+diffusion policy over the action chunk and the wrist force each action leads to);
+:mod:`.configuration` holds its sizes and the admittance law. Every 4
 control steps the agent plans a chunk of 6 actions and 6 forces at 15 Hz; both are interpolated
 to 60 Hz, and every control step the admittance offset of the TCP position is updated from the
 predicted force of that step and the wrist wrench measured now (``obs["wrench"]``, which the
@@ -22,10 +23,10 @@ from vtbench.baselines.kinedex.configuration import (
     TRAIN,
     AdmittanceConfig,
 )
-from vtbench.baselines.kinedex.modeling import KineDexPolicy
 
 from vtbench.core.env import ActionScale
 from vtbench.learning.agent import DiffusionPolicyAgent
+from vtbench.learning.force import ActionForcePolicy
 from vtbench.learning.policy import window_to_batch
 from vtbench.sim.camera import rotation_from_columns
 
@@ -45,7 +46,7 @@ class KineDexAgent(DiffusionPolicyAgent):
     train_config = TRAIN
     inference_steps = INFERENCE_STEPS
     checkpoint_dir = Path(__file__).parent / "checkpoints"
-    policy_class = KineDexPolicy
+    policy_class = ActionForcePolicy
     admittance: ClassVar[AdmittanceConfig] = ADMITTANCE
 
     def __init__(

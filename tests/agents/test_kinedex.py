@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 import torch
 from vtbench.baselines.kinedex import KineDexAgent
-from vtbench.baselines.kinedex.modeling import KineDexConfig
 
 from tests.learning.test_policy_training import TINY as TINY_DP
 from vtbench.agents.protocol import episode_spec
 from vtbench.data import episode_file
 from vtbench.data.torch_dataset import FORCE_KEY, WindowDataset
+from vtbench.learning.force import ActionForceConfig
 from vtbench.learning.policy import ObservationConfig
 from vtbench.learning.trainer import TrainConfig
 
-TINY = KineDexConfig(policy=TINY_DP)  # the core tests' tiny DP+tactile
+TINY = ActionForceConfig(policy=TINY_DP)  # the core tests' tiny DP+tactile
 
 
 class TinyKineDex(KineDexAgent):
@@ -104,9 +104,8 @@ def test_pressing_less_than_predicted_moves_along_the_approach_axis_and_only_wit
 
 def test_the_joint_loss_reaches_the_force_dimensions(wrench_set):
     """Changing only the force label changes the loss: force is a learned output."""
-    from vtbench.baselines.kinedex.modeling import KineDexPolicy
-
     from vtbench.learning.agent import tactile_fit_frames
+    from vtbench.learning.force import ActionForcePolicy
     from vtbench.learning.policy import ObservationShapes
     from vtbench.learning.trainer import collate
 
@@ -114,9 +113,9 @@ def test_the_joint_loss_reaches_the_force_dimensions(wrench_set):
     config = dataclasses.replace(
         TINY, policy=dataclasses.replace(TINY.policy, observation=touch_only)
     )
-    ds = WindowDataset(wrench_set, None, **KineDexPolicy.window_kwargs(config))
+    ds = WindowDataset(wrench_set, None, **ActionForcePolicy.window_kwargs(config))
     torch.manual_seed(0)
-    policy = KineDexPolicy(config, ObservationShapes())
+    policy = ActionForcePolicy(config, ObservationShapes())
     policy.fit(tactile_fit_frames(ds, 0))
     batch = collate(ds, list(range(8)))
     loss = policy.loss(batch, torch.Generator().manual_seed(0))

@@ -5,8 +5,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from vtbench.sim.camera import CameraMount, PinholeCamera, camera_mount, model_camera
-from vtbench.sim.pointcloud import PointCloudConfig, backproject, point_cloud
+from vtbench.sim.camera import CameraMount, PinholeCamera, camera_mount
+from vtbench.sim.pointcloud import PointCloudConfig, backproject, calibrated_camera, point_cloud
 
 CAMERA = PinholeCamera(fovy_deg=58.0, width=48, height=40)
 
@@ -91,15 +91,19 @@ def test_farthest_point_sampling_spreads_over_the_surface():
 
 
 def test_the_env_depth_frame_gives_the_table_top_at_z_0():
+    """Through the calibration the agent is given (EpisodeSpec.wrist_camera): the mount equals
+    the live camera pose relative to the TCP, and the table top comes back at z = 0."""
     import vtbench  # noqa: F401  (registers the envs)
+    from vtbench.agents.protocol import episode_spec
 
     env = gym.make("VT-Grasp-v0", obs_mode="all", image_size=64)
     obs, _ = env.reset(seed=0)
     base = env.unwrapped
     tcp_pos, tcp_rot = base.embodiment.tcp_pose(base.data)
-    name = base._cameras["rgb_wrist"]
-    mount = camera_mount(base.model, base.data, name, tcp_pos, tcp_rot)
-    camera = model_camera(base.model, name, 64, 64)
+    camera, mount = calibrated_camera(episode_spec(env).wrist_camera, 64, 64)
+    live = camera_mount(base.model, base.data, base._cameras["rgb_wrist"], tcp_pos, tcp_rot)
+    np.testing.assert_allclose(mount.pos, live.pos, atol=1e-12)
+    np.testing.assert_allclose(mount.rot, live.rot, atol=1e-12)
     config = PointCloudConfig(
         points=512, frame="world", box_min=(-0.5, -0.5, -0.05), box_max=(0.5, 0.5, 0.003)
     )
@@ -109,3 +113,40 @@ def test_the_env_depth_frame_gives_the_table_top_at_z_0():
     env.close()
     assert valid.all()
     assert np.median(np.abs(pts[:, 2])) < 1e-3  # the table's top is the plane z = 0
+    with pytest.raises(ValueError, match="re-collect"):
+        calibrated_camera({}, 64, 64)
+
+
+def test_a_training_sample_holds_the_cloud_the_runtime_builds_from_the_same_frame(tmp_path):
+    """Collected with the depth camera, a window's clouds are those the agent builds from the
+    recorded frame with the episode's calibration and seed: bit-equal."""
+    from vtbench.data import episode_file, store
+    from vtbench.data.collect import CollectConfig, collect
+    from vtbench.data.torch_dataset import WindowDataset
+    from vtbench.sim.pointcloud import episode_cloud
+
+    collect(
+        CollectConfig(
+            out=str(tmp_path),
+            task="probe",
+            objects="box",
+            episodes=1,
+            image_size=32,
+            obs_mode="all",
+            progress=False,
+        )
+    )
+    config = PointCloudConfig(points=64, sampler="fps")
+    ds = WindowDataset(
+        tmp_path, None, visual_keys=(), tactile_keys=(), normalize=False, point_cloud=config
+    )
+    sample = ds[3]
+    assert sample["point_cloud"].shape == (2, 64, 3)
+    ep = episode_file.load_episode(store.episode_files(tmp_path)[0], state=False)
+    step = int(sample["visual_steps"][-1])
+    depth = ep.streams["depth_wrist"].at(np.array([step]))[0]
+    proprio = ep.streams["proprio"].at(np.array([step]))[0]
+    runtime = episode_cloud(
+        depth, proprio, ep.attrs["wrist_camera"], ep.attrs["seed"], step, config
+    )
+    assert np.array_equal(sample["point_cloud"][-1].numpy(), runtime)

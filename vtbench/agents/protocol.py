@@ -28,6 +28,9 @@ class EpisodeSpec:
     # ``"transfer"``: the training-context fields (``sensor``, ``embodiment``) the evaluation
     # varies on purpose (a transfer protocol); absent otherwise.
     extra: dict[str, Any] = field(default_factory=dict)
+    # The wrist camera's calibration: ``fovy_deg`` and its mount in the TCP frame (``mount_pos``,
+    # ``mount_rot``), for agents that back-project its depth (vtbench.sim.pointcloud).
+    wrist_camera: dict[str, Any] = field(default_factory=dict)
 
 
 @runtime_checkable
@@ -57,6 +60,7 @@ def episode_spec(env) -> EpisodeSpec:
             "max_lead_m": s.max_lead_m,
         },
         observation_keys=tuple(base.observation_space.spaces),
+        wrist_camera=dict(base.wrist_camera),
     )
 
 

@@ -30,6 +30,7 @@ from vtbench.perturb import ActivePerturbation, Perturbation, PerturbContext, fr
 from vtbench.sensors.specs import get_sensor
 from vtbench.sensors.tactile import TactileSensor
 from vtbench.sim.arena import PhysicsConfig, new_arena, physics_step
+from vtbench.sim.camera import camera_mount
 from vtbench.sim.contacts import ContactForces
 from vtbench.sim.embodiments import make_embodiment
 from vtbench.sim.wrench import WRENCH_BOUND_N, WRENCH_BOUND_NM, WristWrench
@@ -154,6 +155,7 @@ class VTEnv(gym.Env):
             )
         }
         self._cameras = {"rgb_wrist": names.wrist_camera, "rgb_third": "third_cam"}
+        self.wrist_camera = self._wrist_camera_calibration(names.wrist_camera)
         self._renderer = None
         self._depth_renderer = None
         self.observation_space = self._build_observation_space()
@@ -175,6 +177,22 @@ class VTEnv(gym.Env):
         self._closed = False
         self._episode_ready = False
         self._shaping = StageShaping(REWARD_MODES[reward_mode])
+
+    def _wrist_camera_calibration(self, camera: str) -> dict[str, Any]:
+        """The wrist camera's intrinsics and its fixed mount in the TCP frame (what a calibrated
+        robot knows; the point-cloud helper needs both), read from a scratch state: the camera
+        rides on the hand, so the mount does not depend on the configuration."""
+        scratch = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, scratch)
+        mujoco.mj_camlight(self.model, scratch)
+        pos, mat = self.embodiment.tcp_pose(scratch)
+        mount = camera_mount(self.model, scratch, camera, pos, mat)
+        return {
+            "camera": camera,
+            "fovy_deg": float(self.model.cam_fovy[self.model.camera(camera).id]),
+            "mount_pos": mount.pos.tolist(),
+            "mount_rot": mount.rot.tolist(),
+        }
 
     # ---------------------------------------------------------------------------------------------
     def _build_observation_space(self) -> spaces.Dict:

@@ -77,7 +77,7 @@ REQUIRED_JSON_ATTRS = (
     "outcome",
     "provenance",
 )
-JSON_ATTRS = (*REQUIRED_JSON_ATTRS, "expert", "collection", "replayed_from")
+JSON_ATTRS = (*REQUIRED_JSON_ATTRS, "expert", "collection", "replayed_from", "wrist_camera")
 REQUIRED_ATTRS = (
     "format",
     "schema_version",

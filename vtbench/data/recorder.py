@@ -155,6 +155,7 @@ def base_attrs(env, **extra) -> dict[str, Any]:
         "tactile_hz": float(spec.rate_hz),
         "spec_kwargs": jsonable(dict(base.spec_kwargs)),
         "sensor_spec": dataclasses.asdict(spec),
+        "wrist_camera": jsonable(dict(base.wrist_camera)),
         "provenance": provenance(),
         **extra,
     }

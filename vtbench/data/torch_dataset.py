@@ -286,10 +286,15 @@ class WindowDataset(Dataset):
         action_key: str = "action",
         tactile_at_actions: bool = False,
         force_key: str | None = None,
+        point_cloud=None,
+        point_cloud_key: str = "point_cloud",
     ):
         self.root = Path(root)
         self.action_key = action_key
         self.force_key = force_key
+        # A vtbench.sim.pointcloud.PointCloudConfig: clouds of the wrist depth frames.
+        self.point_cloud, self.point_cloud_key = point_cloud, point_cloud_key
+        self._clouds: dict[tuple[int, int], np.ndarray] = {}
         self.tactile_at_actions = bool(tactile_at_actions)
         self.files = dataset_files(self.root, split, test_fraction, failures)
         if not self.files:
@@ -310,6 +315,8 @@ class WindowDataset(Dataset):
             streams = (*streams, "privileged")
         if force_key is not None:
             streams = (*streams, force_key)
+        if point_cloud is not None:
+            streams = (*streams, "depth_wrist")
         self.episodes = [episode_file.load_episode(p, streams, state=False) for p in self.files]
         first = self.episodes[0].attrs
         self.control_hz = float(first["control_hz"])
@@ -362,6 +369,26 @@ class WindowDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
+    def cloud(self, i: int, step: int) -> np.ndarray:
+        """The point cloud of episode ``i``'s wrist depth frame at ``step`` (cached), built as
+        the runtime builds it: :func:`vtbench.sim.pointcloud.episode_cloud`."""
+        key = (i, step)
+        if key not in self._clouds:
+            from vtbench.sim.pointcloud import episode_cloud
+
+            ep = self.episodes[i]
+            depth = ep.streams["depth_wrist"].at(np.array([step]))[0]
+            proprio = ep.streams[self.proprio_key].at(np.array([step]))[0]
+            self._clouds[key] = episode_cloud(
+                depth,
+                proprio,
+                ep.attrs.get("wrist_camera") or {},
+                int(ep.attrs["seed"]),
+                step,
+                self.point_cloud,
+            )
+        return self._clouds[key]
+
     def steps(self, stream: str, t: int, n_steps: int) -> np.ndarray:
         """Control steps of the window entries of ``stream`` anchored at step ``t``."""
         k, s = self.counts[stream], self.strides[stream]
@@ -382,6 +409,9 @@ class WindowDataset(Dataset):
                     img = np.ascontiguousarray(img.transpose(0, 3, 1, 2))
                 x = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img
                 out[key] = torch.from_numpy(np.ascontiguousarray(x))
+        if self.point_cloud is not None:
+            clouds = [self.cloud(i, int(s)) for s in vsteps]
+            out[self.point_cloud_key] = torch.from_numpy(np.stack(clouds))
         tsteps = self.steps("tactile", t, n)
         for key in self.tactile_keys:
             if key in ep.streams:

@@ -60,6 +60,17 @@ class PCAConfig:
 
 
 @dataclass(frozen=True)
+class PointNetConfig:
+    """PointNet over one point cloud (N, 3): a shared per-point MLP, a max-pool over the points
+    (order-invariant), a linear output. Points are divided by ``scale_m`` first (a wrist cloud's
+    coordinates are a few centimetres)."""
+
+    channels: tuple[int, ...] = (64, 128, 256)
+    out_dim: int = 64
+    scale_m: float = 0.1
+
+
+@dataclass(frozen=True)
 class MLPConfig:
     """The proprioception MLP (Linear -> Mish per hidden width, then a linear output)."""
 

@@ -20,7 +20,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from vtbench.learning.config import ImageEncoderConfig, MLPConfig, PCAConfig, TactileConvConfig
+from vtbench.learning.config import (
+    ImageEncoderConfig,
+    MLPConfig,
+    PCAConfig,
+    PointNetConfig,
+    TactileConvConfig,
+)
 
 
 def group_norm(channels: int, groups: int) -> nn.GroupNorm:
@@ -105,6 +111,24 @@ class ResNetEncoder(nn.Module):
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         # [0, 1] pixels centred on 0; the GroupNorms rescale the rest.
         return self.out(self.pool(self.stages(self.stem(image * 2.0 - 1.0))))
+
+
+class PointNetEncoder(nn.Module):
+    """Point cloud (B, N, 3) -> features (B, out_dim): shared MLP, max over points, linear."""
+
+    def __init__(self, config: PointNetConfig = PointNetConfig()):
+        super().__init__()
+        self.config = config
+        layers, c = [], 3
+        for width in config.channels:
+            layers += [nn.Linear(c, width), nn.ReLU()]
+            c = width
+        self.shared = nn.Sequential(*layers)
+        self.out = nn.Linear(c, config.out_dim)
+        self.out_dim = config.out_dim
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return self.out(self.shared(points / self.config.scale_m).max(dim=-2).values)
 
 
 class PCAEncoder(nn.Module):

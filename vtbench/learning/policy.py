@@ -40,6 +40,7 @@ from vtbench.learning.config import (
     ImageEncoderConfig,
     MLPConfig,
     PCAConfig,
+    PointNetConfig,
     TactileConvConfig,
     UNetConfig,
 )
@@ -47,11 +48,13 @@ from vtbench.learning.diffusion import NoiseSchedule, ddim_sample, ddpm_loss
 from vtbench.learning.encoders import (
     MarkerConvEncoder,
     PCAEncoder,
+    PointNetEncoder,
     ProprioMLP,
     ResNetEncoder,
     encode_frames,
 )
 from vtbench.learning.unet import ConditionalUnet1D
+from vtbench.sim.pointcloud import PointCloudConfig
 
 TACTILE_ENCODERS = ("pca", "conv")
 PCA_FIT_FRAMES = 30_000  # RDP fitted its PCA on about 28k frames
@@ -85,6 +88,9 @@ class ObservationConfig:
     # Clip min-max inputs to the training range (the core's behaviour before observations were
     # mapped linearly); checkpoints that predate this field load with True.
     clip_observations: bool = False
+    # A point cloud of the wrist depth camera per visual frame, (frames, N, 3) in the TCP frame,
+    # encoded by a PointNet ("point_cloud"; vtbench.sim.pointcloud builds it); "" for none.
+    point_cloud_key: str = ""
 
     @property
     def reads_object_state(self) -> bool:
@@ -95,7 +101,8 @@ class ObservationConfig:
     def keys(self) -> tuple[str, ...]:
         """The observation keys the runtime must provide."""
         state = ("privileged",) if self.object_state else ()
-        return (*self.visual_keys, *self.tactile_keys, self.proprio_key, *state)
+        depth = ("depth_wrist",) if self.point_cloud_key else ()  # the cloud is built from it
+        return (*self.visual_keys, *depth, *self.tactile_keys, self.proprio_key, *state)
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,8 @@ class DiffusionPolicyConfig:
     proprio: MLPConfig = MLPConfig()
     object_state: MLPConfig = MLPConfig()
     tactile_window: MLPConfig = MLPConfig()  # hidden widths of the bottleneck MLP
+    pointnet: PointNetConfig = PointNetConfig()
+    cloud: PointCloudConfig = PointCloudConfig()  # how the point clouds are built (if read)
     unet: UNetConfig = UNetConfig()
     diffusion: DiffusionConfig = DiffusionConfig()
     action_dim: int = 7
@@ -157,6 +166,7 @@ class ObservationEncoder(nn.Module):
             }
         )
         self.proprio = ProprioMLP(shapes.proprio_dim, config.proprio)
+        self.points = PointNetEncoder(config.pointnet) if obs.point_cloud_key else None
         window_dim = obs.tactile_frames * sum(e.out_dim for e in self.tactile.values())
         self.tactile_window = None
         if obs.tactile_bottleneck and self.tactile:
@@ -181,8 +191,9 @@ class ObservationEncoder(nn.Module):
             }
         )
         state_dim = self.state.out_dim if self.state is not None else 0
+        points_dim = self.points.out_dim if self.points is not None else 0
         self.out_dim = (
-            obs.visual_frames * sum(e.out_dim for e in self.images.values())
+            obs.visual_frames * (sum(e.out_dim for e in self.images.values()) + points_dim)
             + window_dim
             + obs.proprio_samples * (self.proprio.out_dim + state_dim)
         )
@@ -209,6 +220,8 @@ class ObservationEncoder(nn.Module):
             x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
             feats.append(encode_frames(enc, x, 3))
             images[key] = feats[-1].reshape(*x.shape[:2], -1)
+        if self.points is not None:
+            feats.append(encode_frames(self.points, batch[self.obs.point_cloud_key], 2))
         if self.tactile:
             feats.append(self._tactile_features(batch, generator))
         feats.append(encode_frames(self.proprio, batch[self.obs.proprio_key], 1))
@@ -287,6 +300,8 @@ class DiffusionPolicy(nn.Module):
             action_chunk=config.chunk,
             state_columns=state_columns,
             action_key=action_key,
+            point_cloud=config.cloud if obs.point_cloud_key else None,
+            point_cloud_key=obs.point_cloud_key or "point_cloud",
         )
 
     @torch.no_grad()
@@ -326,6 +341,9 @@ def window_to_batch(
         out[key] = torch.from_numpy(np.ascontiguousarray(x))[None]
     p = normalizer.minmax("proprio", np.asarray(window[obs.proprio_key], np.float32))
     out[obs.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))[None]
+    if obs.point_cloud_key:  # built by the agent from the depth frames, already in metres
+        x = np.asarray(window[obs.point_cloud_key], np.float32)
+        out[obs.point_cloud_key] = torch.from_numpy(np.ascontiguousarray(x))[None]
     if obs.object_state:
         x = np.asarray(window["privileged"], np.float32)[:, list(state_columns)]
         x = normalizer.minmax("privileged", x, state_columns)

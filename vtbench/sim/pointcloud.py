@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vtbench.sim.camera import CameraMount, PinholeCamera
+from vtbench.sim.camera import CameraMount, PinholeCamera, rotation_from_columns
 
 SAMPLERS = ("random", "fps")
 
@@ -39,6 +39,25 @@ class PointCloudConfig:
     box_min: tuple[float, float, float] = (-0.15, -0.15, -0.10)
     box_max: tuple[float, float, float] = (0.15, 0.15, 0.25)
     max_depth_m: float = 1.0  # beyond it a pixel is background
+
+
+def calibrated_camera(
+    calibration: dict, height: int, width: int
+) -> tuple[PinholeCamera, CameraMount]:
+    """The intrinsics and TCP-frame mount of a wrist-camera calibration (``EpisodeSpec.wrist_camera``,
+    an episode's ``wrist_camera`` attribute) for frames of ``height`` x ``width``."""
+    try:
+        camera = PinholeCamera(float(calibration["fovy_deg"]), int(width), int(height))
+        mount = CameraMount(
+            np.asarray(calibration["mount_pos"], np.float64),
+            np.asarray(calibration["mount_rot"], np.float64),
+        )
+    except KeyError as exc:
+        raise ValueError(
+            f"no wrist-camera calibration ({exc} missing): episodes recorded before it was kept "
+            f"cannot be back-projected; re-collect them"
+        ) from exc
+    return camera, mount
 
 
 def backproject(depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
@@ -106,3 +125,23 @@ def point_cloud(
     else:
         idx = rng.choice(len(pts), n, replace=False)
     return pts[idx].astype(np.float32), np.ones(n, bool)
+
+
+def episode_cloud(
+    depth: np.ndarray,
+    proprio: np.ndarray,
+    calibration: dict,
+    seed: int,
+    step: int,
+    config: PointCloudConfig = PointCloudConfig(),
+) -> np.ndarray:
+    """The cloud of one recorded or live frame, as training and run time both build it: the
+    TCP pose from the proprio vector (position, the rotation's first two columns), the sampling
+    seeded by (episode seed, control step), so a runtime frame gives its training sample's cloud
+    bit for bit. Returns (points, 3) float32 (an empty crop: zeros)."""
+    p = np.asarray(proprio, np.float64)
+    camera, mount = calibrated_camera(calibration, *np.shape(depth))
+    rot = rotation_from_columns(p[3:6], p[6:9])
+    rng = np.random.default_rng([int(seed), int(step), 0xC10D])
+    pts, _ = point_cloud(depth, camera, mount, p[:3], rot, rng, config)
+    return pts

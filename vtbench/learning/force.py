@@ -1,17 +1,15 @@
-"""KineDex's policy: one diffusion policy denoising the action chunk and the force it leads to.
+"""A diffusion policy that denoises the action chunk and the force each action leads to.
 
-KineDex (2025) trains a visuo-tactile diffusion policy on kinesthetic demonstrations that jointly
-predicts, per step of the chunk, the action and the contact force, and uses the predicted force
-at execution through force control (its paper: 74.4% mean success with force control, 57.7%
-better than without). Here the force is the wrist wrench's force part, three components in the
-TCP frame (:mod:`vtbench.sim.wrench`), not the pads' normal force: on a parallel gripper holding a
-sponge, a peeler or a knife, the force the task is about (sponge on the surface, blade on the
-skin) reaches the hand as the wrench, while the pads' normal force is the grip, which the width
-command already sets. The label of action ``t`` is the force measured after it (step ``t + 1``).
-
-:class:`KineDexPolicy` is the learning core's :class:`DiffusionPolicy` with ``action_dim`` 7 + 3:
-the DDPM loss covers both parts equally (both min-max normalised to [-1, 1]), so the force is a
-learned output of the same denoiser, not a separate head.
+The force-aware baselines predict contact force with their actions and use it at execution:
+KineDex (an admittance offset toward the predicted force) and ForceMimic (hybrid force-position
+control when the predicted force is large). Both are this one model: the learning core's
+:class:`DiffusionPolicy` with ``action_dim`` 7 + k, the k force components of a recorded stream
+(``force_key``, ``force_columns``; the wrist wrench's force part in the TCP frame by default,
+:mod:`vtbench.sim.wrench`), labelled with the stream's sample one step after each action
+(:class:`vtbench.data.torch_dataset.WindowDataset`'s ``force_key``). The DDPM loss covers both
+parts equally (both min-max normalised to [-1, 1]), so the force is an output of the same
+denoiser, not a separate head; :meth:`ActionForcePolicy.sample` gives the actions alone, so the
+trainer's held-out action error reads it as any policy.
 """
 
 from __future__ import annotations
@@ -32,8 +30,8 @@ from vtbench.learning.policy import (
 
 
 @dataclass(frozen=True)
-class KineDexConfig:
-    """DP+tactile's policy, its chunk extended by the force of ``force_columns`` of ``force_key``."""
+class ActionForceConfig:
+    """A diffusion policy's config, its chunk extended by ``force_columns`` of ``force_key``."""
 
     policy: DiffusionPolicyConfig = DiffusionPolicyConfig()
     force_key: str = "wrench"
@@ -44,13 +42,13 @@ class KineDexConfig:
         return self.policy.observation
 
 
-class KineDexPolicy(nn.Module):
+class ActionForcePolicy(nn.Module):
     """Diffusion over (action, force) chunks; :meth:`sample` gives the actions,
     :meth:`sample_with_force` both."""
 
-    config_class = KineDexConfig
+    config_class = ActionForceConfig
 
-    def __init__(self, config: KineDexConfig, shapes: ObservationShapes):
+    def __init__(self, config: ActionForceConfig, shapes: ObservationShapes):
         super().__init__()
         self.config = config
         self.action_dim = config.policy.action_dim
@@ -60,7 +58,7 @@ class KineDexPolicy(nn.Module):
         self.policy = DiffusionPolicy(joint, shapes)
 
     @staticmethod
-    def window_kwargs(config: KineDexConfig, state_columns=None, action_key="action") -> dict:
+    def window_kwargs(config: ActionForceConfig, state_columns=None, action_key="action") -> dict:
         return {
             **DiffusionPolicy.window_kwargs(config.policy, state_columns, action_key),
             "force_key": config.force_key,
