@@ -71,12 +71,12 @@ def test_the_policy_denoises_actions_and_forces_and_the_agent_asks_for_the_wrenc
     agent.reset(episode_spec(env), 1)
     action = agent.act(obs)
     env.close()
-    assert action.shape == (7,) and agent._force.shape == (4, 3)
+    assert action.shape == (7,) and agent.planned_force.shape == (4, 3)
 
 
 def admittance_step(agent, measured_fz, predicted_fz):
     """One correct() call with a planned force and a measured wrench along TCP z."""
-    agent._force = np.tile([0.0, 0.0, predicted_fz], (4, 1))
+    agent.planned_force = np.tile([0.0, 0.0, predicted_fz], (4, 1))
     agent._since_plan = 0
     down = np.array([0, 0, 0, 1.0, 0, 0, 0, -1.0, 0, 1.0], np.float32)  # TCP z = world -z
     obs = {"wrench": np.array([0, 0, measured_fz, 0, 0, 0], np.float32), "proprio": down}

@@ -34,6 +34,7 @@ def learned():
 
 
 LEARNED = learned()
+OWN_WINDOWS = {"forcemimic": ((1, 1, 1), 80)}
 
 
 def test_the_papers_diffusion_baselines_and_their_state_rungs_are_installed():
@@ -48,12 +49,14 @@ def test_config_round_trips_and_names_its_agent(name):
     config = cls.policy_config
     assert config_from_dict(cls.policy_class.config_class, config_to_dict(config)) == config
     obs = config.observation
-    assert (obs.visual_frames, obs.tactile_frames, obs.proprio_samples) == (2, 8, 2)
-    # The paper's chunk: 0.4 s, 6 actions at 15 Hz (RDP: 24 decoded at the control rate); a
-    # policy wrapping the core's DiffusionPolicy holds its config as ``policy``.
-    core = getattr(config, "policy", config)
+    # The paper's window (2 visual, 8 tactile frames, 2 proprio samples) and chunk (0.4 s, 6
+    # actions at 15 Hz; RDP: 24 decoded at the control rate), or the method's own public
+    # settings where its paper has them (ForceMimic: observation horizon 1, 20 actions).
+    window, chunk = OWN_WINDOWS.get(name, ((2, 8, 2), 24))
+    assert (obs.visual_frames, obs.tactile_frames, obs.proprio_samples) == window
+    core = getattr(config, "policy", config)  # a policy wrapping the core's DiffusionPolicy
     control_steps = config.control_chunk if hasattr(config, "control_chunk") else 4 * core.chunk
-    assert control_steps == 24
+    assert control_steps == chunk
 
 
 COMMITTED = [

@@ -193,6 +193,15 @@ def interpolate_chunk(
     return out
 
 
+def interpolate_linear(chunk: np.ndarray, chunk_hz: float, control_hz: float, n: int) -> np.ndarray:
+    """(k, d) values at ``chunk_hz`` (a chunk's predicted forces) -> (n, d) at ``control_hz``,
+    linear, the last one held past the end."""
+    chunk = np.asarray(chunk, np.float64)
+    times = np.arange(len(chunk)) / chunk_hz
+    at = np.arange(n) / control_hz
+    return np.stack([np.interp(at, times, chunk[:, d]) for d in range(chunk.shape[1])], axis=1)
+
+
 class ChunkedAgent:
     """Base class of slow/fast agents: implements ``reset``/``act`` on top of ``plan``/``correct``.
 

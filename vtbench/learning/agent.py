@@ -192,10 +192,12 @@ class DiffusionPolicyAgent(ChunkedAgent):
             )
         keys = dict.fromkeys(k for m in self.models.values() for k in m.config.observation.keys)
         self.features = tuple(keys)
-        # No camera key: the env need not render (the state-oracle agents).
+        # No camera key: the env need not render (the state-oracle agents); a point cloud needs
+        # the depth camera, which only obs_mode "all" renders.
         images = any(m.config.observation.visual_keys for m in self.models.values())
+        depth = any(m.config.observation.point_cloud_key for m in self.models.values())
         self.env_kwargs = {
-            "obs_mode": "rgb_tactile" if images else "tactile",
+            "obs_mode": "all" if depth else "rgb_tactile" if images else "tactile",
             "image_size": sizes.pop(),
         }
         if "privileged" in keys:

@@ -17,16 +17,22 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
+from vtbench.agents.runtime import interpolate_linear
+from vtbench.core.env import ActionScale
 from vtbench.data.torch_dataset import FORCE_KEY
+from vtbench.learning.agent import DiffusionPolicyAgent
 from vtbench.learning.policy import (
     DiffusionPolicy,
     DiffusionPolicyConfig,
     ObservationConfig,
     ObservationShapes,
+    window_to_batch,
 )
+from vtbench.sim.camera import rotation_from_columns
 
 
 @dataclass(frozen=True)
@@ -91,3 +97,48 @@ class ActionForcePolicy(nn.Module):
     @torch.no_grad()
     def sample(self, batch, generator=None, steps=None) -> torch.Tensor:
         return self.sample_with_force(batch, generator, steps)[0]
+
+
+class ActionForceAgent(DiffusionPolicyAgent):
+    """Base of the agents running an :class:`ActionForcePolicy` (KineDex, ForceMimic).
+
+    Every plan samples the action and force chunks (un-normalised: env action units and
+    newtons); :meth:`schedule` keeps the force of every control step until the next plan
+    (``self.planned_force``, interpolated like the actions), and the subclass's ``correct`` uses
+    it against the measured wrench (``obs["wrench"]``, which these agents ask the env for).
+    ``window_inputs`` adds inputs built from the window (ForceMimic's point clouds).
+    """
+
+    policy_class = ActionForcePolicy
+
+    def __init__(self, checkpoint=None, inference_steps=None, tactile: str = "observed"):
+        super().__init__(checkpoint, inference_steps, tactile)
+        self.env_kwargs["wrench"] = True
+        self.step_m = ActionScale().max_translation_m  # metres per unit of translation action
+        self.planned_force: np.ndarray | None = None
+
+    def window_inputs(self, window: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return window
+
+    def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
+        """(chunk, 7 + k): the actions, then the force each leads to."""
+        m = self.active
+        cfg = m.config
+        window = self.window_inputs(window)
+        batch = window_to_batch(window, cfg.observation, m.normalizer, m.state_columns)
+        gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
+        actions, forces = m.policy.sample_with_force(batch, gen, self.inference_steps)
+        force = m.normalizer.unminmax(cfg.force_key, forces[0].numpy(), cfg.force_columns)
+        action = m.normalizer.unnormalize_action(actions[0].numpy())
+        return np.concatenate([action, force], axis=1).astype(np.float64)
+
+    def schedule(self, plan: np.ndarray) -> np.ndarray:
+        self.planned_force = interpolate_linear(
+            plan[:, 7:], self.chunk_hz, self.control_hz, self.replan_every
+        )
+        return super().schedule(plan[:, :7])
+
+    def tcp_rotation(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The TCP's rotation (world from TCP) from the proprio vector's two columns."""
+        p = np.asarray(obs["proprio"], np.float64)
+        return rotation_from_columns(p[3:6], p[6:9])
