@@ -149,3 +149,9 @@ def test_the_agent_runs_an_episode_start(trained):
 
 def test_a_cloud_config_is_saved_with_the_policy():
     assert isinstance(TINY.policy.cloud, PointCloudConfig) and TINY.policy.chunk == 20
+
+
+def test_a_set_without_depth_frames_says_how_to_render_them(probe_dataset):
+    kw = ActionForcePolicy.window_kwargs(TINY)
+    with pytest.raises(ValueError, match=r"data replay .* --obs-mode all"):
+        WindowDataset(probe_dataset, None, **{**kw, "force_key": None})

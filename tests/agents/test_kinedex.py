@@ -57,7 +57,7 @@ def test_the_force_label_is_the_wrench_after_each_action_of_the_chunk(wrench_set
 
 
 def test_a_set_without_the_wrench_is_refused_with_how_to_collect_it(probe_dataset):
-    with pytest.raises(ValueError, match="wrench=True"):
+    with pytest.raises(ValueError, match="--obs-mode all"):
         WindowDataset(probe_dataset, None, visual_keys=(), force_key="wrench")
 
 

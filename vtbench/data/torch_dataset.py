@@ -342,8 +342,13 @@ class WindowDataset(Dataset):
             if force_key is not None and force_key not in ep.streams:
                 raise ValueError(
                     f"{ep.path} has no {force_key!r} stream, the force this policy learns to "
-                    f"predict (sets collected before the wrist wrench existed lack it; collect "
-                    f"with the env kwarg wrench=True)"
+                    f"predict; re-render the set with it: vtbench data replay {self.root} "
+                    f"--obs-mode all --out NEW_DIR"
+                )
+            if point_cloud is not None and "depth_wrist" not in ep.streams:
+                raise ValueError(
+                    f"{ep.path} has no depth_wrist stream to build point clouds from; re-render "
+                    f"the set with it: vtbench data replay {self.root} --obs-mode all --out NEW_DIR"
                 )
             if self.state_columns is not None and "privileged" not in ep.streams:
                 raise ValueError(
