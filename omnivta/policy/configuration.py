@@ -1,0 +1,25 @@
+"""The adaptive fusion policy's settings (frozen, saved in its checkpoints).
+
+Section 4.3 of the paper: the Latent Tactile Differential encoder over the TactileVAE's current
+latent map and the world model's predicted latents, a contact-probability head (BCE, weight
+``contact_weight`` = the paper's lambda_ct), a gate of two fully connected layers giving per-channel
+weights W_t + W_v = 1 for the projected tactile feature and the visual feature, and the core's
+diffusion head with FiLM on concat(f_vt, proprio). Widths are sized for one CPU core.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class LTDConfig:
+    width: int = 64  # channels of f_c and f_p (f_t has 3 x width)
+    temporal_kernel: int = 3  # the 1-D conv over the predicted steps
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    contact_hidden: int = 64  # the contact MLP's hidden width
+    gate_hidden: int = 64  # the gate's first fully connected layer
+    contact_weight: float = 0.2  # lambda_ct

@@ -1,0 +1,82 @@
+"""The adaptive fusion policy's touch pathway: the LTD encoder and the contact-gated fusion.
+
+**Latent Tactile Differential encoder** (:class:`LTDEncoder`). The current tactile latent map of
+both pads (the TactileVAE's latents of the newest latent step, (pads, C, h, w)) is aggregated in
+space by a 2-D convolution and a max-pool over positions and pads into ``f_c``; the world model's
+predicted latents (K steps of the same maps) by another 2-D convolution and max-pool per step,
+then in time by a 1-D convolution and a max-pool over the steps into ``f_p``. The representation
+is ``f_t = concat(f_c, f_p, f_p - f_c)``: the difference is what the prediction says will change,
+zero where the model expects the contact to stay as it is.
+
+**Adaptive fusion** (:class:`AdaptiveFusion`). A contact head (MLP, sigmoid; trained with BCE on
+labels of whether contact occurs within the predicted window) reads ``f_t``; a gate of two fully
+connected layers reads ``concat(contact logit, f_t)`` and gives per-channel weights ``W_t`` and
+``W_v = 1 - W_t`` (a sigmoid: the two always sum to one). ``f_t`` is projected linearly to the
+visual feature's width, and ``f_vt = concat(W_v * f_v, W_t * proj(f_t))``. The gate does not read
+the image: the tactile representation already carries the predicted contact.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from vtbench.omnivta.policy.configuration import FusionConfig, LTDConfig
+
+
+class LTDEncoder(nn.Module):
+    """(current (B, P, C, h, w), predicted (B, K, P, C, h, w)) -> f_t (B, 3 * width)."""
+
+    def __init__(self, channels: int, config: LTDConfig = LTDConfig()):
+        super().__init__()
+        w = config.width
+        self.config = config
+        self.current = nn.Sequential(nn.Conv2d(channels, w, 3, padding=1), nn.ReLU())
+        self.predicted = nn.Sequential(nn.Conv2d(channels, w, 3, padding=1), nn.ReLU())
+        k = config.temporal_kernel
+        self.temporal = nn.Sequential(nn.Conv1d(w, w, k, padding=k // 2), nn.ReLU())
+        self.out_dim = 3 * w
+
+    @staticmethod
+    def _pool(conv: nn.Module, maps: torch.Tensor) -> torch.Tensor:
+        """(N, P, C, h, w) -> (N, width): the conv per pad, max over pads and positions."""
+        n, p = maps.shape[:2]
+        y = conv(maps.flatten(0, 1))  # (N * P, width, h, w)
+        return y.reshape(n, p, y.shape[1], -1).amax(dim=(1, 3))
+
+    def forward(self, current: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
+        f_c = self._pool(self.current, current)
+        b, k = predicted.shape[:2]
+        per_step = self._pool(self.predicted, predicted.flatten(0, 1)).reshape(b, k, -1)
+        f_p = self.temporal(per_step.transpose(1, 2)).amax(dim=-1)
+        return torch.cat([f_c, f_p, f_p - f_c], dim=-1)
+
+
+class AdaptiveFusion(nn.Module):
+    """(f_t, f_v) -> (f_vt, contact logit, W_t); see the module docstring."""
+
+    def __init__(self, tactile_dim: int, visual_dim: int, config: FusionConfig = FusionConfig()):
+        super().__init__()
+        self.config = config
+        self.contact = nn.Sequential(
+            nn.Linear(tactile_dim, config.contact_hidden),
+            nn.ReLU(),
+            nn.Linear(config.contact_hidden, 1),
+        )
+        self.gate = nn.Sequential(
+            nn.Linear(tactile_dim + 1, config.gate_hidden),
+            nn.ReLU(),
+            nn.Linear(config.gate_hidden, visual_dim),
+        )
+        self.project = nn.Linear(tactile_dim, visual_dim)
+        self.out_dim = 2 * visual_dim
+
+    def forward(
+        self, f_t: torch.Tensor, f_v: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        logit = self.contact(f_t)[:, 0]
+        w_t = torch.sigmoid(self.gate(torch.cat([logit[:, None], f_t], dim=-1)))
+        fused = torch.cat([(1.0 - w_t) * f_v, w_t * self.project(f_t)], dim=-1)
+        return fused, logit, w_t
+
+    def contact_loss(self, logit: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+        return nn.functional.binary_cross_entropy_with_logits(logit, label.to(logit.dtype))

@@ -1,0 +1,92 @@
+"""The adaptive fusion policy's touch pathway: the LTD encoder's differential representation and
+the contact-gated fusion (weights that sum to one per channel, driven by the contact logit)."""
+
+import torch
+from vtbench.omnivta.policy.configuration import FusionConfig, LTDConfig
+from vtbench.omnivta.policy.modeling import AdaptiveFusion, LTDEncoder
+
+PADS, C, H, W, K = 2, 8, 9, 5, 6
+
+
+def latents(b, gen, k=None):
+    shape = (b, PADS, C, H, W) if k is None else (b, k, PADS, C, H, W)
+    return torch.randn(shape, generator=gen)
+
+
+def test_ltd_gives_current_predicted_and_their_difference():
+    torch.manual_seed(0)
+    ltd = LTDEncoder(C, LTDConfig(width=16))
+    gen = torch.Generator().manual_seed(0)
+    f = ltd(latents(3, gen), latents(3, gen, K))
+    assert f.shape == (3, 48)
+    f_c, f_p, diff = f.split(16, dim=-1)
+    torch.testing.assert_close(diff, f_p - f_c)
+
+
+def test_ltd_reads_every_predicted_step_and_is_invariant_to_pad_order():
+    torch.manual_seed(0)
+    ltd = LTDEncoder(C, LTDConfig(width=16)).eval()
+    gen = torch.Generator().manual_seed(1)
+    cur, pred = latents(2, gen), latents(2, gen, K)
+    base = ltd(cur, pred)
+    swapped = ltd(cur.flip(1), pred.flip(2))  # pads exchanged: max over pads
+    torch.testing.assert_close(base, swapped)
+    later = pred.clone()
+    later[:, -1] += 3.0  # only the last predicted step changes
+    changed = ltd(cur, later)
+    assert torch.equal(changed[:, :16], base[:, :16])  # f_c untouched
+    assert not torch.allclose(changed[:, 16:32], base[:, 16:32])  # f_p reads it
+
+
+def test_the_gate_weights_sum_to_one_and_follow_the_contact_logit():
+    torch.manual_seed(0)
+    fusion = AdaptiveFusion(48, 32, FusionConfig(contact_hidden=16, gate_hidden=16))
+    gen = torch.Generator().manual_seed(2)
+    f_t, f_v = torch.randn(4, 48, generator=gen), torch.randn(4, 32, generator=gen)
+    fused, logit, w_t = fusion(f_t, f_v)
+    assert fused.shape == (4, 64) and logit.shape == (4,) and w_t.shape == (4, 32)
+    assert ((w_t > 0) & (w_t < 1)).all()
+    torch.testing.assert_close(fused[:, :32], (1 - w_t) * f_v)  # W_v = 1 - W_t
+    torch.testing.assert_close(fused[:, 32:], w_t * fusion.project(f_t))
+    # The gate reads the contact logit: the same f_t with another logit gives other weights.
+    other = torch.sigmoid(fusion.gate(torch.cat([logit[:, None] + 5.0, f_t], dim=-1)))
+    assert not torch.allclose(other, w_t)
+
+
+def test_trained_on_contact_labels_the_gate_opens_touch_in_contact():
+    """A toy window: contact is on when the predicted latents are strong; the action target is
+    the tactile signal in contact and the visual one otherwise. Trained end to end with the
+    paper's loss (action + 0.2 BCE), the contact head separates the two and the mean tactile
+    weight is higher in contact than out of it (the mechanism of the paper's gating figure)."""
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(3)
+    ltd = LTDEncoder(C, LTDConfig(width=16))
+    fusion = AdaptiveFusion(48, 8, FusionConfig(contact_hidden=16, gate_hidden=16))
+    head = torch.nn.Linear(16, 1)
+    params = [*ltd.parameters(), *fusion.parameters(), *head.parameters()]
+    opt = torch.optim.Adam(params, lr=3e-3)
+
+    def batch(n):
+        contact = torch.rand(n, generator=gen) < 0.5
+        amp = torch.where(contact, 2.0, 0.1)[:, None, None, None, None]
+        pred = latents(n, gen, K) * amp[:, None]
+        cur = latents(n, gen) * 0.1
+        f_v = torch.randn(n, 8, generator=gen)
+        touch = pred.mean(dim=(1, 2, 3, 4, 5)) * 10
+        target = torch.where(contact, touch, f_v[:, 0])
+        return cur, pred, f_v, contact, target
+
+    for _ in range(300):
+        cur, pred, f_v, contact, target = batch(64)
+        fused, logit, _ = fusion(ltd(cur, pred), f_v)
+        loss = ((head(fused)[:, 0] - target) ** 2).mean()
+        loss = loss + 0.2 * fusion.contact_loss(logit, contact)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        cur, pred, f_v, contact, _ = batch(256)
+        _, logit, w_t = fusion(ltd(cur, pred), f_v)
+    accuracy = ((logit > 0) == contact).float().mean()
+    assert accuracy > 0.95
+    assert w_t[contact].mean() > w_t[~contact].mean() + 0.05
