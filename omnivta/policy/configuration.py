@@ -11,6 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vtbench.baselines.dp.configuration import POLICY as DP_POLICY
+
+from vtbench.learning.policy import DiffusionPolicyConfig
+
 
 @dataclass(frozen=True)
 class LTDConfig:
@@ -23,3 +27,19 @@ class FusionConfig:
     contact_hidden: int = 64  # the contact MLP's hidden width
     gate_hidden: int = 64  # the gate's first fully connected layer
     contact_weight: float = 0.2  # lambda_ct
+
+
+@dataclass(frozen=True)
+class AFPConfig:
+    """The whole slow policy: DP's image encoder, proprio MLP, U-Net and diffusion (``policy``,
+    its observation the wrist camera and proprio: the touch arrives as latents), the LTD encoder
+    and the fusion. ``latent_channels``: the TactileVAE's latent channels."""
+
+    policy: DiffusionPolicyConfig = DP_POLICY
+    ltd: LTDConfig = LTDConfig()
+    fusion: FusionConfig = FusionConfig()
+    latent_channels: int = 8
+
+    @property
+    def observation(self):
+        return self.policy.observation

@@ -20,7 +20,16 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from vtbench.omnivta.policy.configuration import FusionConfig, LTDConfig
+from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig
+
+from vtbench.learning.diffusion import ddpm_loss
+from vtbench.learning.encoders import encode_frames
+from vtbench.learning.policy import DiffusionPolicy, ObservationEncoder, ObservationShapes
+
+# Batch keys of the touch the AFP reads (built from the TactileVAE and the world model).
+CURRENT_LATENT = "tactile_latent"  # (B, pads, C, h, w): the newest latent step
+PREDICTED_LATENTS = "predicted_latents"  # (B, K, pads, C, h, w): the world model's prediction
+CONTACT = "contact"  # (B,): contact within the predicted window (the contact head's label)
 
 
 class LTDEncoder(nn.Module):
@@ -80,3 +89,61 @@ class AdaptiveFusion(nn.Module):
 
     def contact_loss(self, logit: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
         return nn.functional.binary_cross_entropy_with_logits(logit, label.to(logit.dtype))
+
+
+class AFPEncoder(nn.Module):
+    """A window -> the AFP's condition ``concat(f_vt, proprio features)`` (B, out_dim).
+
+    The image and proprio encoders are the core's (:class:`ObservationEncoder` built without
+    touch); the touch is the LTD encoder's ``f_t`` of the batch's current and predicted latents,
+    fused with the visual feature by :class:`AdaptiveFusion`. The latest contact logit and
+    tactile weights are kept (``last_contact_logit``, ``last_tactile_weight``) for the loss and
+    the gating figure."""
+
+    def __init__(self, config: AFPConfig, shapes: ObservationShapes):
+        super().__init__()
+        obs = config.policy.observation
+        if obs.tactile_keys:
+            raise ValueError("the AFP reads touch as TactileVAE latents, not raw tactile_keys")
+        self.base = ObservationEncoder(config.policy, shapes)
+        self.ltd = LTDEncoder(config.latent_channels, config.ltd)
+        visual_dim = obs.visual_frames * sum(e.out_dim for e in self.base.images.values())
+        self.fusion = AdaptiveFusion(self.ltd.out_dim, visual_dim, config.fusion)
+        self.out_dim = self.fusion.out_dim + obs.proprio_samples * self.base.proprio.out_dim
+        self.last_contact_logit: torch.Tensor | None = None
+        self.last_tactile_weight: torch.Tensor | None = None
+
+    def fit(self, tactile_frames) -> None:  # nothing fitted: the latents come standardised
+        del tactile_frames
+
+    def forward(self, batch, generator=None) -> torch.Tensor:
+        return self.encode(batch, generator)[0]
+
+    def encode(self, batch, generator=None):
+        base = self.base
+        images = base.image_features(batch, generator)
+        f_v = torch.cat([f.flatten(1) for f in images.values()], dim=-1)
+        f_t = self.ltd(batch[CURRENT_LATENT], batch[PREDICTED_LATENTS])
+        fused, logit, w_t = self.fusion(f_t, f_v)
+        self.last_contact_logit, self.last_tactile_weight = logit, w_t
+        proprio = encode_frames(base.proprio, batch[base.obs.proprio_key], 1)
+        return torch.cat([fused, proprio], dim=-1), images
+
+
+class AFPPolicy(DiffusionPolicy):
+    """The adaptive fusion policy: the core's diffusion head on :class:`AFPEncoder`'s condition,
+    trained with ``L_act + lambda_ct * L_bce`` (the contact head's BCE on ``batch["contact"]``)."""
+
+    config_class = AFPConfig
+
+    def __init__(self, config: AFPConfig, shapes: ObservationShapes):
+        super().__init__(config.policy, shapes, encoder=AFPEncoder(config, shapes))
+        self.afp_config = config
+
+    def loss(self, batch, generator):
+        cond, _ = self.encoder.encode(batch, generator)
+        mask = ~batch["action_is_pad"] if "action_is_pad" in batch else None
+        act = ddpm_loss(self.unet, self.schedule, batch["action"], cond, mask, generator)
+        bce = self.encoder.fusion.contact_loss(self.encoder.last_contact_logit, batch[CONTACT])
+        weight = self.afp_config.fusion.contact_weight
+        return {"loss": act + weight * bce, "action": act, "contact": bce}

@@ -1,9 +1,14 @@
 """The adaptive fusion policy's touch pathway: the LTD encoder's differential representation and
 the contact-gated fusion (weights that sum to one per channel, driven by the contact logit)."""
 
+import dataclasses
+
 import torch
-from vtbench.omnivta.policy.configuration import FusionConfig, LTDConfig
-from vtbench.omnivta.policy.modeling import AdaptiveFusion, LTDEncoder
+from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig
+from vtbench.omnivta.policy.modeling import AdaptiveFusion, AFPPolicy, LTDEncoder
+
+from tests.learning.test_policy_training import TINY
+from vtbench.learning.policy import ObservationConfig, ObservationShapes
 
 PADS, C, H, W, K = 2, 8, 9, 5, 6
 
@@ -90,3 +95,44 @@ def test_trained_on_contact_labels_the_gate_opens_touch_in_contact():
     accuracy = ((logit > 0) == contact).float().mean()
     assert accuracy > 0.95
     assert w_t[contact].mean() > w_t[~contact].mean() + 0.05
+
+
+def tiny_afp():
+    core = dataclasses.replace(TINY, observation=ObservationConfig(tactile_keys=()))
+    config = AFPConfig(
+        policy=core, ltd=LTDConfig(width=8), fusion=FusionConfig(contact_hidden=8, gate_hidden=8)
+    )
+    torch.manual_seed(0)
+    return AFPPolicy(config, ObservationShapes(image_size=32))
+
+
+def afp_batch(b, gen):
+    return {
+        "rgb_wrist": torch.rand(b, 2, 3, 32, 32, generator=gen),
+        "proprio": torch.rand(b, 2, 10, generator=gen) * 2 - 1,
+        "tactile_latent": latents(b, gen),
+        "predicted_latents": latents(b, gen, K),
+        "contact": torch.rand(b, generator=gen) < 0.5,
+        "action": torch.rand(b, 6, 7, generator=gen) * 2 - 1,
+    }
+
+
+def test_the_afp_trains_on_action_and_contact_and_predicted_touch_reaches_the_chunk():
+    """Both losses reach their parts (the contact head through BCE, the LTD encoder and the
+    gate through the action loss), and the sampled chunk depends on the predicted latents:
+    remove the prediction's path and it would not."""
+    policy = tiny_afp()
+    gen = torch.Generator().manual_seed(4)
+    batch = afp_batch(4, gen)
+    loss = policy.loss(batch, torch.Generator().manual_seed(0))
+    assert set(loss) == {"loss", "action", "contact"}
+    loss["loss"].backward()
+    enc = policy.encoder
+    for part in (enc.ltd.predicted, enc.fusion.contact, enc.fusion.gate, enc.fusion.project):
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in part.parameters())
+    policy.eval()
+    a = policy.sample(batch, torch.Generator().manual_seed(1))
+    other = {**batch, "predicted_latents": batch["predicted_latents"] * 3.0}
+    b = policy.sample(other, torch.Generator().manual_seed(1))
+    assert a.shape == (4, 6, 7) and not torch.allclose(a, b)
+    assert enc.last_tactile_weight.shape == (4, enc.fusion.project.out_features)

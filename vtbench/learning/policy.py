@@ -214,12 +214,8 @@ class ObservationEncoder(nn.Module):
         self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The condition vector, and every camera's per-frame features (B, frames, out_dim)."""
-        feats, images = [], {}
-        for key, enc in self.images.items():
-            x = batch[key]
-            x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
-            feats.append(encode_frames(enc, x, 3))
-            images[key] = feats[-1].reshape(*x.shape[:2], -1)
+        images = self.image_features(batch, generator)
+        feats = [f.flatten(1) for f in images.values()]
         if self.points is not None:
             feats.append(encode_frames(self.points, batch[self.obs.point_cloud_key], 2))
         if self.tactile:
@@ -228,6 +224,18 @@ class ObservationEncoder(nn.Module):
         if self.state is not None:
             feats.append(encode_frames(self.state, batch[OBJECT_STATE_KEY], 1))
         return torch.cat(feats, dim=-1), images
+
+    def image_features(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Every camera's per-frame features (B, frames, out_dim): random crops in training
+        (seeded by ``generator``), the centre crop otherwise."""
+        images = {}
+        for key, enc in self.images.items():
+            x = batch[key]
+            x = random_crop(x, self.crop, generator) if self.training else center_crop(x, self.crop)
+            images[key] = encode_frames(enc, x, 3).reshape(*x.shape[:2], -1)
+        return images
 
     def object_state_loss(
         self, images: dict[str, torch.Tensor], state: torch.Tensor
@@ -260,10 +268,15 @@ class DiffusionPolicy(nn.Module):
 
     config_class = DiffusionPolicyConfig
 
-    def __init__(self, config: DiffusionPolicyConfig, shapes: ObservationShapes):
+    def __init__(
+        self, config: DiffusionPolicyConfig, shapes: ObservationShapes, encoder: nn.Module = None
+    ):
+        """``encoder``: another observation encoder (with ``encode(batch, generator)`` returning
+        the condition and the per-frame image features, ``fit`` and ``out_dim``; OmniVTA's
+        fusion of predicted touch and vision) in place of :class:`ObservationEncoder`."""
         super().__init__()
         self.config, self.shapes = config, shapes
-        self.encoder = ObservationEncoder(config, shapes)
+        self.encoder = encoder if encoder is not None else ObservationEncoder(config, shapes)
         self.unet = ConditionalUnet1D(config.action_dim, self.encoder.out_dim, config.unet)
         self.schedule = NoiseSchedule(config.diffusion)
 
