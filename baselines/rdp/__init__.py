@@ -12,6 +12,7 @@ chunk is decoded from a fresh state. So a contact change between two plans chang
 action, which DP+tactile, whose chunk is fixed at plan time, cannot do.
 """
 
+import dataclasses
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -87,8 +88,12 @@ class RDPAgent(DiffusionPolicyAgent):
         the frozen tokenizer (both stages resume)."""
         stage_cfg = with_overrides(cls.tokenizer_train_config, "tokenizer_train", run.overrides)
         policy.set_stage("tokenizer")
+        # The tokenizer reads the chunk's actions and touch only: its batches skip the images.
+        images_free = dataclasses.replace(
+            run, train_set=run.train_set.without_images(), val_set=run.val_set.without_images()
+        )
         first = cls.trainer(
-            run, policy, out / "tokenizer", progress, stage_cfg, {"stage": "tokenizer"}
+            images_free, policy, out / "tokenizer", progress, stage_cfg, {"stage": "tokenizer"}
         )
         tokenizer = first.run(resume=resume)
         policy.load_state_dict(first.ema.model.state_dict())

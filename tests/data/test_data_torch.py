@@ -184,3 +184,16 @@ def test_split_is_deterministic(probe_dataset):
     files = [p.relative_to(probe_dataset).as_posix() for p in store.episode_files(probe_dataset)]
     assert [T.split_of(f, 0.1) for f in files] == [T.split_of(f, 0.1) for f in files]
     assert T.split_of("x", 0.0) == "train" and T.split_of("x", 1.0) == "test"
+
+
+def test_a_view_without_images_gives_the_same_windows_without_camera_frames(probe_dataset):
+    import torch
+
+    from vtbench.data.torch_dataset import WindowDataset
+
+    ds = WindowDataset(probe_dataset, None)
+    view = ds.without_images()
+    full, light = ds[4], view[4]
+    assert "rgb_wrist" in full and "rgb_wrist" not in light and ds.visual_keys == ("rgb_wrist",)
+    assert set(full) - set(light) == {"rgb_wrist"}
+    assert all(torch.equal(full[k], light[k]) for k in light)

@@ -43,6 +43,7 @@ Split: an episode belongs to ``test`` if a hash of its file name falls in the lo
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import warnings
@@ -373,6 +374,14 @@ class WindowDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.samples)
+
+    def without_images(self) -> WindowDataset:
+        """The same windows without the camera frames (shares the loaded episodes): for a stage
+        of training that reads no image, e.g. RDP's tokenizer, whose batches then cost the
+        touch and the actions only."""
+        view = copy.copy(self)
+        view.visual_keys = ()
+        return view
 
     def cloud(self, i: int, step: int) -> np.ndarray:
         """The point cloud of episode ``i``'s wrist depth frame at ``step`` (cached), built as
