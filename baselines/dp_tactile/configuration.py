@@ -15,8 +15,8 @@ through the bottleneck x is learned as fast as without touch (0.036 / 0.017 / 0.
 rung grasps 13 of 40 against 14 (McNemar p = 1.0). It costs peel some of what touch gives there:
 on the tuning protocol's Peel O and G the raw rung solved 15 of 45 episodes, the bottleneck rung
 6 (11 against 2 discordant, p = 0.02), and of all 50 tuning Peel episodes 9 against 23 ended
-`gouged`; a bottleneck of 128 (hidden 256) did no better on peel (6 of 50). The committed ``dp_tactile`` checkpoints
-predate the bottleneck (they load with ``tactile_bottleneck=0``, as they were trained).
+`gouged`; a bottleneck of 128 (hidden 256) did no better on peel (6 of 50). The committed
+``dp_tactile`` checkpoints are trained with it (6,000 steps on the current standard sets).
 """
 
 import dataclasses
