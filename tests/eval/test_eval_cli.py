@@ -12,10 +12,11 @@ from vtbench.cli import main
 def test_unknown_agent_fails_at_once_with_the_names(capsys):
     assert main(["evaluate", "--agent", "nope"]) == 2
     err = capsys.readouterr().err
-    assert (
-        "unknown agent 'nope'; valid agents: dp, dp_state, dp_tactile, dp_tactile_state, expert, random"
-        in err
-    )
+    assert "unknown agent 'nope'; valid agents: " in err
+    from vtbench.agents.registry import available_agents
+
+    listed = err.split("valid agents: ", 1)[1].strip().split(", ")
+    assert listed == sorted(available_agents()) and {"dp", "dp_tactile", "expert"} <= set(listed)
 
 
 def test_unknown_protocol_and_task(capsys):
