@@ -34,7 +34,7 @@ from vtbench.data import episode_file
 from vtbench.data.tactile_clips import PAD_KEYS
 from vtbench.data.torch_dataset import dataset_files
 from vtbench.eval.protocols import FAMILIES
-from vtbench.sim.camera import CameraMount, PinholeCamera, camera_mount, rotation_from_columns
+from vtbench.sim.camera import CameraMount, PinholeCamera, rotation_from_columns
 
 IMAGE_KEY = "rgb_wrist"
 FRAMES_PER_STEP = 4  # the TactileVAE's temporal compression
@@ -198,22 +198,14 @@ class WristCamera:
 
 
 def wrist_camera(embodiment: str, image_size: tuple[int, int] = (96, 96)) -> WristCamera:
-    """Reads the wrist camera's intrinsics and TCP mount from a built env of ``embodiment``."""
-    import mujoco
-
+    """The wrist camera's intrinsics and TCP mount of ``embodiment``: the calibration its env
+    computes (``VTEnv.wrist_camera``, the one the agents are given)."""
     from vtbench.core.env import VTEnv
-    from vtbench.sim.camera import model_camera
+    from vtbench.sim.pointcloud import calibrated_camera
 
     env = VTEnv("probe", embodiment=embodiment, image_size=image_size, obs_mode="state")
     try:
-        env.reset(seed=0)
-        mujoco.mj_forward(env.model, env.data)
-        name = env.scene.gripper.wrist_camera
-        pos, rot = env.embodiment.tcp_pose(env.data)
-        h, w = image_size
-        return WristCamera(
-            model_camera(env.model, name, w, h), camera_mount(env.model, env.data, name, pos, rot)
-        )
+        return WristCamera(*calibrated_camera(env.wrist_camera, *image_size))
     finally:
         env.close()
 
