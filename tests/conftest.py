@@ -30,3 +30,14 @@ def probe_dataset(tmp_path_factory):
     summary = collect(CollectConfig(out=str(root), **PROBE))
     assert summary.new == 3 and not summary.gave_up
     return root
+
+
+@pytest.fixture(scope="session")
+def probe_all_dataset(tmp_path_factory):
+    """The probe set collected in obs_mode "all": wrist depth frames and the wrist wrench
+    besides the usual streams (the force-aware agents' inputs; do not modify it)."""
+    from vtbench.data.collect import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("probe_all")
+    collect(CollectConfig(out=str(root), obs_mode="all", **PROBE))
+    return root

@@ -39,31 +39,22 @@ class TinyForceMimic(ForceMimicAgent):
 
 
 @pytest.fixture(scope="module")
-def depth_set(tmp_path_factory):
-    """A probe set with the depth camera and the wrist wrench (obs_mode all)."""
-    from tests.conftest import PROBE
-    from vtbench.data.collect import CollectConfig, collect
-
-    root = tmp_path_factory.mktemp("probe_all")
-    collect(CollectConfig(out=str(root), obs_mode="all", **PROBE))
-    return root
-
-
-@pytest.fixture(scope="module")
-def trained(depth_set, tmp_path_factory):
+def trained(probe_all_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("forcemimic_run")
     with pytest.warns(UserWarning, match="no held-out"):
-        summary = TinyForceMimic.train("probe", depth_set, out, progress=False)
+        summary = TinyForceMimic.train("probe", probe_all_dataset, out, progress=False)
     return out, summary
 
 
-def test_the_threshold_is_half_the_90th_percentile_of_contact_force(trained, depth_set):
+def test_the_threshold_is_half_the_90th_percentile_of_contact_force(trained, probe_all_dataset):
     out, _ = trained
     agent = TinyForceMimic(checkpoint=out / "model.pt")
     threshold = next(iter(agent.models.values())).checkpoint.extra["force_threshold_n"]
-    ds = WindowDataset(depth_set, "train", visual_keys=(), tactile_keys=(), normalize=False)
+    ds = WindowDataset(probe_all_dataset, "train", visual_keys=(), tactile_keys=(), normalize=False)
     if not ds.files:
-        ds = WindowDataset(depth_set, None, visual_keys=(), tactile_keys=(), normalize=False)
+        ds = WindowDataset(
+            probe_all_dataset, None, visual_keys=(), tactile_keys=(), normalize=False
+        )
     forces = np.concatenate(
         [episode_file.load_episode(p, state=False).streams["wrench"].data[:, :3] for p in ds.files]
     )
@@ -72,13 +63,13 @@ def test_the_threshold_is_half_the_90th_percentile_of_contact_force(trained, dep
     assert agent.env_kwargs["obs_mode"] == "all" and agent.replan_every == 40
 
 
-def test_the_runtime_cloud_is_the_training_samples_cloud(trained, depth_set):
+def test_the_runtime_cloud_is_the_training_samples_cloud(trained, probe_all_dataset):
     """Replaying an episode's actions, the cloud the agent builds from the live depth frame at a
     plan step equals the training window's cloud anchored there, bit for bit."""
     out, _ = trained
     agent = TinyForceMimic(checkpoint=out / "model.pt")
     kw = ActionForcePolicy.window_kwargs(TINY)
-    ds = WindowDataset(depth_set, None, **kw)
+    ds = WindowDataset(probe_all_dataset, None, **kw)
     ep = ds.episodes[0]
     kwargs = {k: v for k, v in ep.attrs["spec_kwargs"].items() if k != "task"}
     env = gym.make("VT-Probe-v0", **kwargs)

@@ -30,26 +30,15 @@ class TinyKineDex(KineDexAgent):
 
 
 @pytest.fixture(scope="module")
-def wrench_set(tmp_path_factory):
-    """A probe set collected with the wrist wrench."""
-    from tests.conftest import PROBE
-    from vtbench.data.collect import CollectConfig, collect
-
-    root = tmp_path_factory.mktemp("probe_wrench")
-    collect(CollectConfig(out=str(root), env_kwargs={"wrench": True}, **PROBE))
-    return root
-
-
-@pytest.fixture(scope="module")
-def trained(wrench_set, tmp_path_factory):
+def trained(probe_all_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("kinedex_run")
     with pytest.warns(UserWarning, match="no held-out"):
-        TinyKineDex.train("probe", wrench_set, out, progress=False)
+        TinyKineDex.train("probe", probe_all_dataset, out, progress=False)
     return out
 
 
-def test_the_force_label_is_the_wrench_after_each_action_of_the_chunk(wrench_set):
-    ds = WindowDataset(wrench_set, None, visual_keys=(), normalize=False, force_key="wrench")
+def test_the_force_label_is_the_wrench_after_each_action_of_the_chunk(probe_all_dataset):
+    ds = WindowDataset(probe_all_dataset, None, visual_keys=(), normalize=False, force_key="wrench")
     i, t = ds.samples[5]
     ep = episode_file.load_episode(ds.files[i], state=False)
     steps = np.minimum(t + 4 * np.arange(6) + 1, ep.n_steps)
@@ -102,7 +91,7 @@ def test_pressing_less_than_predicted_moves_along_the_approach_axis_and_only_wit
     assert not admittance_step(off, -1.0, -3.0).any()
 
 
-def test_the_joint_loss_reaches_the_force_dimensions(wrench_set):
+def test_the_joint_loss_reaches_the_force_dimensions(probe_all_dataset):
     """Changing only the force label changes the loss: force is a learned output."""
     from vtbench.learning.agent import tactile_fit_frames
     from vtbench.learning.force import ActionForcePolicy
@@ -113,7 +102,7 @@ def test_the_joint_loss_reaches_the_force_dimensions(wrench_set):
     config = dataclasses.replace(
         TINY, policy=dataclasses.replace(TINY.policy, observation=touch_only)
     )
-    ds = WindowDataset(wrench_set, None, **ActionForcePolicy.window_kwargs(config))
+    ds = WindowDataset(probe_all_dataset, None, **ActionForcePolicy.window_kwargs(config))
     torch.manual_seed(0)
     policy = ActionForcePolicy(config, ObservationShapes())
     policy.fit(tactile_fit_frames(ds, 0))

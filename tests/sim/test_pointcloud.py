@@ -117,32 +117,26 @@ def test_the_env_depth_frame_gives_the_table_top_at_z_0():
         calibrated_camera({}, 64, 64)
 
 
-def test_a_training_sample_holds_the_cloud_the_runtime_builds_from_the_same_frame(tmp_path):
+def test_a_training_sample_holds_the_cloud_the_runtime_builds_from_the_same_frame(
+    probe_all_dataset,
+):
     """Collected with the depth camera, a window's clouds are those the agent builds from the
     recorded frame with the episode's calibration and seed: bit-equal."""
-    from vtbench.data import episode_file, store
-    from vtbench.data.collect import CollectConfig, collect
     from vtbench.data.torch_dataset import WindowDataset
     from vtbench.sim.pointcloud import episode_cloud
 
-    collect(
-        CollectConfig(
-            out=str(tmp_path),
-            task="probe",
-            objects="box",
-            episodes=1,
-            image_size=32,
-            obs_mode="all",
-            progress=False,
-        )
-    )
     config = PointCloudConfig(points=64, sampler="fps")
     ds = WindowDataset(
-        tmp_path, None, visual_keys=(), tactile_keys=(), normalize=False, point_cloud=config
+        probe_all_dataset,
+        None,
+        visual_keys=(),
+        tactile_keys=(),
+        normalize=False,
+        point_cloud=config,
     )
     sample = ds[3]
     assert sample["point_cloud"].shape == (2, 64, 3)
-    ep = episode_file.load_episode(store.episode_files(tmp_path)[0], state=False)
+    ep = ds.episodes[ds.samples[3][0]]
     step = int(sample["visual_steps"][-1])
     depth = ep.streams["depth_wrist"].at(np.array([step]))[0]
     proprio = ep.streams["proprio"].at(np.array([step]))[0]
