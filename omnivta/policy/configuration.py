@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vtbench.baselines.dp.configuration import INFERENCE_STEPS as DP_INFERENCE_STEPS
 from vtbench.baselines.dp.configuration import POLICY as DP_POLICY
+from vtbench.baselines.dp.configuration import TRAIN as DP_TRAIN
 
 from vtbench.learning.policy import DiffusionPolicyConfig
 
@@ -30,6 +32,23 @@ class FusionConfig:
 
 
 @dataclass(frozen=True)
+class TouchConfig:
+    """Where the AFP's touch comes from (``touch.py``).
+
+    ``predictor``: the component that predicts the future latents, ``world_model_mse`` (the
+    world model's network trained by regression) or ``world_model`` (the diffusion VTWM). The
+    regression one is the default: in the prediction table it is closer to the recorded future
+    than the VTWM in five of the six families (e.g. wipe 0.038 against 0.090 mm averaged over
+    the 24 frames) and one forward pass costs 8 ms against 37 ms for 4 DDIM steps on one core,
+    which alone would spend most of the 60 ms plan budget. ``prediction_steps``: how many of the
+    predicted latent steps the LTD reads (the AFP ablation's prediction length, 1..6)."""
+
+    predictor: str = "world_model_mse"
+    prediction_steps: int = 6
+    ddim_steps: int = 4  # the VTWM's, when it is the predictor
+
+
+@dataclass(frozen=True)
 class AFPConfig:
     """The whole slow policy: DP's image encoder, proprio MLP, U-Net and diffusion (``policy``,
     its observation the wrist camera and proprio: the touch arrives as latents), the LTD encoder
@@ -38,8 +57,19 @@ class AFPConfig:
     policy: DiffusionPolicyConfig = DP_POLICY
     ltd: LTDConfig = LTDConfig()
     fusion: FusionConfig = FusionConfig()
+    touch: TouchConfig = TouchConfig()
     latent_channels: int = 8
+
+    @property
+    def chunk(self) -> int:
+        return self.policy.chunk
 
     @property
     def observation(self):
         return self.policy.observation
+
+
+# The slow policy is DP's network with the touch pathway added; it trains with DP's recipe.
+AFP = AFPConfig()
+TRAIN = DP_TRAIN
+INFERENCE_STEPS = DP_INFERENCE_STEPS

@@ -21,15 +21,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig
+from vtbench.omnivta.policy.touch import CONTACT, CURRENT_LATENT, PREDICTED_LATENTS
 
 from vtbench.learning.diffusion import ddpm_loss
 from vtbench.learning.encoders import encode_frames
 from vtbench.learning.policy import DiffusionPolicy, ObservationEncoder, ObservationShapes
-
-# Batch keys of the touch the AFP reads (built from the TactileVAE and the world model).
-CURRENT_LATENT = "tactile_latent"  # (B, pads, C, h, w): the newest latent step
-PREDICTED_LATENTS = "predicted_latents"  # (B, K, pads, C, h, w): the world model's prediction
-CONTACT = "contact"  # (B,): contact within the predicted window (the contact head's label)
 
 
 class LTDEncoder(nn.Module):
@@ -116,6 +112,13 @@ class AFPEncoder(nn.Module):
     def fit(self, tactile_frames) -> None:  # nothing fitted: the latents come standardised
         del tactile_frames
 
+    def hold_tactile_at_mean(self, hold: bool = True) -> None:
+        if hold:
+            raise ValueError(
+                "the AFP reads touch as TactileVAE latents and predictions, not tactile features: "
+                "the held-at-mean diagnostic applies to the tactile-feature policies"
+            )
+
     def forward(self, batch, generator=None) -> torch.Tensor:
         return self.encode(batch, generator)[0]
 
@@ -139,6 +142,12 @@ class AFPPolicy(DiffusionPolicy):
     def __init__(self, config: AFPConfig, shapes: ObservationShapes):
         super().__init__(config.policy, shapes, encoder=AFPEncoder(config, shapes))
         self.afp_config = config
+
+    @staticmethod
+    def window_kwargs(config: AFPConfig, state_columns=None, action_key: str = "action"):
+        """The camera and proprio windows of the slow policy's inner config (the touch is added
+        by :class:`vtbench.omnivta.policy.touch.AFPWindows`)."""
+        return DiffusionPolicy.window_kwargs(config.policy, state_columns, action_key)
 
     def loss(self, batch, generator):
         cond, _ = self.encoder.encode(batch, generator)

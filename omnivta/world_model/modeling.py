@@ -177,6 +177,12 @@ class WorldModel(nn.Module):
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
+    @property
+    def noise_shape(self) -> tuple[int, int, int]:
+        """One sample's DDIM noise for :meth:`predict`: (horizon, tactile tokens, C)."""
+        pads, c, h, w = self.tactile_shape
+        return (self.cfg.horizon, pads * h * w, c)
+
     def fit(self, tactile: np.ndarray, visual: np.ndarray) -> None:
         """Per-channel spreads of training latents: tactile (N, pads, C, h, w), visual (N, C_v,
         h_v, w_v)."""
@@ -273,9 +279,12 @@ class WorldModel(nn.Module):
         batch: dict,
         generator: torch.Generator | None = None,
         steps: int | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Future tactile latents (B, horizon, pads, C, h, w) from the conditioning steps of
-        ``batch`` (its future steps, if present, are not read); tactile stream only."""
+        ``batch`` (its future steps, if present, are not read); tactile stream only. ``noise``
+        (B, horizon, tokens, C) fixes DDIM's initial sample (else drawn from ``generator``): a
+        sample's prediction then does not depend on the batch it is in."""
         cfg = self.cfg
         cond = self.condition(batch)
         history = self._tactile_tokens(batch["tactile"][:, : cfg.history])
@@ -289,5 +298,7 @@ class WorldModel(nn.Module):
         def denoiser(x, k, _):
             return self._denoise(self.tactile, x, k, cond, history)
 
-        x = ddim_sample(denoiser, self.schedule, shape, steps=steps, generator=generator)
+        x = ddim_sample(
+            denoiser, self.schedule, shape, steps=steps, generator=generator, noise=noise
+        )
         return self._tactile_latents(x)

@@ -1,0 +1,195 @@
+"""The AFP's touch inputs (TactileVAE latents, the predictor's future latents, the contact label)
+are the same for a training window and for the agent at run time, and the agent trains, loads and
+plans through them."""
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from vtbench.omnivta.policy import OmniVTANoRLTCAgent
+from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig, TouchConfig
+from vtbench.omnivta.policy.touch import (
+    CONDITION_STEPS,
+    CONTACT,
+    CURRENT_LATENT,
+    PREDICTED_LATENTS,
+    TOUCH_STREAMS,
+    WINDOW_FRAMES,
+    AFPWindows,
+    TouchModels,
+    TouchState,
+    episode_touch,
+)
+
+from tests.learning.test_policy_training import TINY
+from vtbench.agents.checkpoint import CheckpointMismatchError
+from vtbench.agents.protocol import episode_spec
+from vtbench.agents.runtime import ObservationHistory
+from vtbench.data import episode_file
+from vtbench.data.torch_dataset import WindowDataset
+from vtbench.learning.policy import ObservationConfig
+from vtbench.learning.trainer import TrainConfig
+
+F16_ULP = 4e-3  # one float16 step at the latents' largest values (|z| < 8)
+
+TINY_AFP = AFPConfig(
+    policy=dataclasses.replace(
+        TINY,
+        observation=ObservationConfig(tactile_keys=()),
+        image=dataclasses.replace(TINY.image, image_size=96),
+    ),
+    ltd=LTDConfig(width=8),
+    fusion=FusionConfig(contact_hidden=8, gate_hidden=8),
+)
+
+
+class TinyAFPAgent(OmniVTANoRLTCAgent):
+    name = "tiny_afp"
+    policy_config = TINY_AFP
+    train_config = TrainConfig(
+        steps=4, batch_size=4, checkpoint_every=4, eval_every=4, eval_windows=4
+    )
+    checkpoint_dir = None
+
+
+@pytest.fixture(scope="module")
+def probe96(tmp_path_factory):
+    """Two probe episodes at the world model's 96 px camera (its visual latents are 6 x 6)."""
+    from vtbench.data.collect import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("probe96")
+    collect(
+        CollectConfig(
+            out=str(root), task="probe", objects="box", episodes=2, image_size=96, progress=False
+        )
+    )
+    return root
+
+
+@pytest.fixture(scope="module")
+def models():
+    return TouchModels()
+
+
+def replay_touch(ep, state: TouchState, last_step: int):
+    """The touch the agent computes at every plan (every 4 steps) of a recorded episode."""
+    history = ObservationHistory(
+        visual_frames=2,
+        tactile_frames=WINDOW_FRAMES,
+        proprio_samples=CONDITION_STEPS,
+        visual_stride=4,
+        proprio_stride=1,
+    )
+    state.reset(int(ep.attrs["seed"]), str(ep.attrs["embodiment"]))
+    out = []
+    for t in range(last_step + 1):
+        step = np.array([t])
+        history.push({k: ep.streams[k].at(step)[0] for k in TOUCH_STREAMS[:-1]})
+        if t % 4 == 0:
+            out.append(state(history.window(), t))
+    return out
+
+
+def test_run_time_touch_equals_the_training_windows(probe96, models):
+    """The agent's plan-time latents (one encoder pass of the newest 20 frames, the previous
+    latent reused) and prediction equal the training pass over the whole episode, to float16
+    rounding, and the contact label is the recorded interaction contact ahead of the plan."""
+    file = sorted(probe96.rglob("*.h5"))[0]
+    ep = episode_file.load_episode(file, TOUCH_STREAMS, state=False)
+    anchors = np.arange(0, ep.n_steps, 4)
+    training = episode_touch(ep, models, anchors)
+    assert training[PREDICTED_LATENTS].shape[1:3] == (6, 2)
+    run_time = replay_touch(ep, TouchState(models), int(anchors[-1]))
+    for key in (CURRENT_LATENT, PREDICTED_LATENTS):
+        got = np.stack([r[key] for r in run_time]).astype(np.float32)
+        np.testing.assert_allclose(got, training[key].astype(np.float32), atol=F16_ULP, rtol=0)
+        assert np.abs(got).max() > 0.1  # not a zero tensor on both sides
+    contact = ep.streams["contact"].data.astype(bool)
+    expected = [contact[t + 1 : min(t + 25, ep.n_steps) + 1].any() for t in anchors]
+    np.testing.assert_array_equal(training[CONTACT], expected)
+    assert 0 < training[CONTACT].mean() < 1
+
+
+def test_a_prediction_does_not_depend_on_the_batch_it_is_in(probe96):
+    """The diffusion predictor's noise is seeded per plan (episode seed, step): a window's
+    prediction in a batch of training windows is the one the agent draws alone."""
+    vtwm = TouchModels(TouchConfig(predictor="world_model", ddim_steps=2))
+    file = sorted(probe96.rglob("*.h5"))[0]
+    ep = episode_file.load_episode(file, TOUCH_STREAMS, state=False)
+    both = episode_touch(ep, vtwm, np.array([40, 80]))
+    alone = episode_touch(ep, vtwm, np.array([80]))
+    np.testing.assert_allclose(
+        both[PREDICTED_LATENTS][1].astype(np.float32),
+        alone[PREDICTED_LATENTS][0].astype(np.float32),
+        atol=F16_ULP,
+        rtol=0,
+    )
+    assert not np.allclose(both[PREDICTED_LATENTS][0], both[PREDICTED_LATENTS][1], atol=0.05)
+
+
+def test_the_training_windows_carry_each_samples_touch(probe96, models):
+    base = WindowDataset(probe96, None, tactile_keys=())
+    windows = AFPWindows(base, models)
+    i, t = base.samples[7]
+    ep = episode_file.load_episode(base.files[i], TOUCH_STREAMS, state=False)
+    alone = episode_touch(ep, models, np.array([t]))
+    sample = windows[7]
+    assert set(sample) >= {"rgb_wrist", "proprio", "action", CURRENT_LATENT, CONTACT}
+    np.testing.assert_allclose(
+        sample[PREDICTED_LATENTS].numpy(),
+        alone[PREDICTED_LATENTS][0].astype(np.float32),
+        atol=F16_ULP,
+        rtol=0,
+    )
+    assert float(sample[CONTACT]) == float(alone[CONTACT][0])
+    cached = AFPWindows(base, models)  # read back from the cache
+    np.testing.assert_array_equal(cached.touch[CURRENT_LATENT], windows.touch[CURRENT_LATENT])
+
+
+@pytest.fixture(scope="module")
+def trained(probe96, tmp_path_factory):
+    out = tmp_path_factory.mktemp("afp_run")
+    with pytest.warns(UserWarning, match="no held-out"):
+        TinyAFPAgent.train("probe", probe96, out, progress=False)
+    return out
+
+
+def test_the_agent_plans_from_touch_and_reports_its_gate(trained):
+    agent = TinyAFPAgent(checkpoint=trained / "model.pt")
+    assert {"tactile_left", "tactile_right", "rgb_wrist"} <= set(agent.features)
+    env = gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=96)
+    obs, _ = env.reset(seed=3)
+    agent.reset(episode_spec(env), 3)
+    for _ in range(9):
+        action = agent.act(obs)
+        obs, *_ = env.step(action)
+    env.close()
+    assert action.shape == (7,) and np.isfinite(action).all()
+    assert agent.plans == 3
+    assert 0.0 < agent.last_contact_probability < 1.0
+    assert 0.0 < agent.last_tactile_weight < 1.0
+
+
+def test_a_checkpoint_trained_on_other_touch_models_is_refused(trained, tmp_path):
+    from vtbench.agents.checkpoint import load_model_checkpoint, save_model_checkpoint
+
+    ckpt = load_model_checkpoint(trained / "model.pt")
+    touch = {**ckpt.extra["touch_checkpoints"], "predictor": "0" * 64}
+    path = tmp_path / "other.pt"
+    save_model_checkpoint(
+        path,
+        ckpt.state_dict,
+        configs=ckpt.configs,
+        normalizer=ckpt.normalizer,
+        context=ckpt.context,
+        extra={**ckpt.extra, "touch_checkpoints": touch},
+    )
+    with pytest.raises(CheckpointMismatchError, match="retrain it"):
+        TinyAFPAgent(checkpoint=path)
+
+
+def test_the_held_at_mean_diagnostic_is_refused_with_why(trained):
+    agent = TinyAFPAgent(checkpoint=trained / "model.pt")
+    with pytest.raises(ValueError, match="tactile-feature policies"):
+        next(iter(agent.models.values())).policy.encoder.hold_tactile_at_mean(True)
