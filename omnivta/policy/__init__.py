@@ -1,4 +1,4 @@
-"""OmniVTA's adaptive fusion policy (AFP) and the agent that runs it.
+"""OmniVTA's adaptive fusion policy (AFP), its reflexive controller (RLTC) and the agents.
 
 * :mod:`.configuration`: the AFP's settings (``AFP``, ``TRAIN``): DP's image encoder, proprio
   MLP and U-Net, the LTD encoder, the fusion and where the touch comes from (:class:`TouchConfig`);
@@ -6,7 +6,9 @@
   the same way for training windows (cached) and at run time;
 * :mod:`.modeling`: the LTD encoder, the contact-gated fusion and :class:`.modeling.AFPPolicy`,
   the core's diffusion head on the fused condition, trained with the action loss and 0.2 x the
-  contact BCE.
+  contact BCE;
+* :mod:`.reflex`: the RLTC, its samples (recovery residuals, zero-target normal contact) and
+  its held-out error.
 
 The agent ``omnivta_no_rltc`` is the AFP alone: every 4 control steps (15 Hz) it plans a chunk
 of 6 actions from the window's two wrist frames and proprio samples and the touch of
@@ -19,13 +21,21 @@ it was trained on, and loading it beside other committed components is refused.
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from vtbench.omnivta.policy.configuration import AFP, INFERENCE_STEPS, TRAIN, TouchConfig
+from vtbench.omnivta.policy.configuration import (
+    AFP,
+    INFERENCE_STEPS,
+    REFLEX_TRAIN,
+    TRAIN,
+    TouchConfig,
+)
 from vtbench.omnivta.policy.modeling import AFPPolicy
+from vtbench.omnivta.policy.reflex import current_frame_latent, past_deltas
 from vtbench.omnivta.policy.touch import (
     CONDITION_STEPS,
     CURRENT_LATENT,
@@ -36,10 +46,11 @@ from vtbench.omnivta.policy.touch import (
     TouchState,
 )
 
-from vtbench.agents.checkpoint import CheckpointMismatchError
+from vtbench.agents.checkpoint import CheckpointError, CheckpointMismatchError
 from vtbench.agents.runtime import ObservationHistory
 from vtbench.data.tactile_clips import PAD_KEYS
 from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
+from vtbench.learning.config import with_overrides
 from vtbench.learning.policy import window_to_batch
 
 TOUCH_CHECKPOINTS = "touch_checkpoints"  # the checkpoint's extra entry: the touch models' sha256
@@ -97,6 +108,7 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
         batch = window_to_batch(policy_window, m.config.observation, m.normalizer)
         for key in (CURRENT_LATENT, PREDICTED_LATENTS):
             batch[key] = torch.from_numpy(touch[key].astype(np.float32))[None]
+        self.planned_touch = batch
         gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
         chunk = m.policy.sample(batch, gen, self.inference_steps)[0].numpy()
         encoder = m.policy.encoder
@@ -116,7 +128,11 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
                 f"the TactileVAE has {latent} latent channels; the AFP is configured for "
                 f"{run.policy.latent_channels} (policy.latent_channels)"
             )
-        extra: dict[str, Any] = {**run.extra, TOUCH_CHECKPOINTS: models.checkpoints}
+        extra: dict[str, Any] = {
+            **run.extra,
+            TOUCH_CHECKPOINTS: models.checkpoints,
+            "stage": "policy",
+        }
         return dataclasses.replace(
             run,
             train_set=AFPWindows(run.train_set, models, progress=True),
@@ -125,4 +141,122 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
         )
 
 
-AGENT = {"omnivta_no_rltc": OmniVTANoRLTCAgent}
+class OmniVTAAgent(OmniVTANoRLTCAgent):
+    """OmniVTA: the AFP's chunks plus the RLTC's residual every control step
+    (:mod:`.reflex`). ``scale`` overrides the checkpoint's residual scale (0: the AFP alone, as
+    ``omnivta_no_rltc`` runs it)."""
+
+    name = "omnivta"
+    reflex_train_config = REFLEX_TRAIN
+    config_sections = ("policy", "train", "reflex_train")
+
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        inference_steps: int | None = None,
+        scale: float | None = None,
+    ):
+        super().__init__(checkpoint, inference_steps)
+        for m in self.models.values():
+            if m.checkpoint.extra.get("stage") != "reflex":
+                raise CheckpointError(
+                    f"checkpoint {m.checkpoint.path} holds the AFP without a trained RLTC; run "
+                    f"it as omnivta_no_rltc, or train both stages with: vtbench train --agent "
+                    f"omnivta --task {m.context.family}"
+                )
+        self.scale_given = scale
+        self._executed: deque[np.ndarray] = deque(maxlen=1)
+        self._expected: torch.Tensor | None = None
+        self.last_residual = np.zeros(7)
+
+    def on_reset(self, spec, seed: int) -> None:
+        super().on_reset(spec, seed)
+        reflex = self.active.config.reflex
+        self.residual_scale = reflex.scale if self.scale_given is None else float(self.scale_given)
+        self._executed = deque([np.zeros(7)] * (reflex.history + 1), maxlen=reflex.history + 1)
+
+    def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
+        chunk = super().plan(window)
+        with torch.no_grad():
+            self._expected = self.active.policy.reflex.expected(
+                self.planned_touch[PREDICTED_LATENTS]
+            )
+        return chunk
+
+    def correct(self, obs: dict[str, np.ndarray], slow_action: np.ndarray) -> np.ndarray:
+        m = self.active
+        models = self.touch[m.config.touch].models
+        fields = np.stack([np.asarray(obs[p], np.float32)[None] for p in PAD_KEYS])
+        current = torch.from_numpy(current_frame_latent(models, fields).astype(np.float32))
+        past = past_deltas(np.stack(self._executed), obs["proprio"])
+        with torch.no_grad():
+            residual = m.policy.reflex.residual(
+                current, self._expected, torch.from_numpy(past)[None]
+            )
+        self.last_residual = residual[0].numpy().astype(np.float64)
+        return self.last_residual
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        action = super().act(obs)
+        self._executed.append(np.asarray(action, np.float64))
+        return action
+
+    @classmethod
+    def fit(cls, run: TrainingRun, policy: AFPPolicy, out: Path, resume: bool, progress: bool):
+        """Stage 1 trains the AFP into ``out/afp``; its EMA weights then give the slow actions of
+        the recovery targets, and stage 2 trains the RLTC into ``out`` with the AFP frozen (both
+        stages resume)."""
+        from vtbench.omnivta.policy.reflex import RecoverySamples, ResidualError
+
+        first = cls.trainer(run, policy, out / "afp", progress)
+        afp = first.run(resume=resume)
+        policy.load_state_dict(first.ema.model.state_dict())
+        policy.set_stage("reflex")
+        config = run.policy.reflex
+        steps = cls.inference_steps
+        samples = [
+            RecoverySamples(ds, ds.models, config, slow_actions(ds, policy, steps), run.train.seed)
+            for ds in (run.train_set, run.val_set)
+        ]
+        stage_cfg = with_overrides(cls.reflex_train_config, "reflex_train", run.overrides)
+        reflex_run = dataclasses.replace(run, train_set=samples[0], val_set=samples[1])
+        extra = {
+            "stage": "reflex",
+            "afp_eval": afp["eval"],
+            "recovery_samples": samples[0].recovery_samples,
+            "reflex_samples": len(samples[0]),
+        }
+        second = cls.trainer(reflex_run, policy, out, progress, stage_cfg, extra, ResidualError())
+        return {**second.run(resume=resume), "afp": afp}
+
+
+def slow_actions(windows: AFPWindows, policy: AFPPolicy, inference_steps: int | None):
+    """``rows -> (N, 7)``: the AFP's executed action at each (episode, step), as the agent
+    would have executed it there: the plan at the step's anchor from that window, sampled with
+    the agent's noise (episode seed, plan index), un-normalised and interpolated to the step."""
+    from vtbench.agents.runtime import interpolate_chunk
+    from vtbench.learning.trainer import collate
+
+    period = windows.camera_every  # the agent plans every camera period
+
+    def run(rows):
+        chunks: dict[tuple[int, int], np.ndarray] = {}
+        out = []
+        policy.eval()
+        for i, t in rows:
+            anchor = t - t % period
+            if (i, anchor) not in chunks:
+                batch = collate(windows, [windows.sample_of(i, anchor)])
+                seed = int(windows.episodes[i].attrs["seed"])
+                gen = torch.Generator().manual_seed(seed * 10_007 + anchor // period)
+                chunk = policy.sample(batch, gen, inference_steps)[0].numpy()
+                chunk = windows.normalizer.unnormalize_action(chunk).astype(np.float64)
+                chunks[(i, anchor)] = interpolate_chunk(chunk, 15.0, windows.control_hz, period)
+            out.append(chunks[(i, anchor)][t - anchor])
+        policy.train()
+        return np.stack(out) if out else np.zeros((0, 7))
+
+    return run
+
+
+AGENT = {"omnivta": OmniVTAAgent, "omnivta_no_rltc": OmniVTANoRLTCAgent}

@@ -15,7 +15,9 @@ from vtbench.baselines.dp.configuration import INFERENCE_STEPS as DP_INFERENCE_S
 from vtbench.baselines.dp.configuration import POLICY as DP_POLICY
 from vtbench.baselines.dp.configuration import TRAIN as DP_TRAIN
 
+from vtbench.learning.config import OptimConfig
 from vtbench.learning.policy import DiffusionPolicyConfig
+from vtbench.learning.trainer import TrainConfig
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,22 @@ class TouchConfig:
 
 
 @dataclass(frozen=True)
+class RLTCConfig:
+    """The reflexive latent tactile controller (``reflex.py``; the paper's section 4.4).
+
+    ``history``: the past executed actions it reads (h, as TCP-frame deltas); ``hidden``: the
+    MLP's two hidden widths (three layers with the output); ``scale``: the final action is the
+    slow action plus ``scale`` times the residual. ``normal_per_recovery``: normal-contact samples
+    (target zero) drawn per recovery sample of the training set."""
+
+    ltd: LTDConfig = LTDConfig(width=32)
+    history: int = 4
+    hidden: tuple[int, ...] = (128, 128)
+    scale: float = 1.0
+    normal_per_recovery: int = 3
+
+
+@dataclass(frozen=True)
 class AFPConfig:
     """The whole slow policy: DP's image encoder, proprio MLP, U-Net and diffusion (``policy``,
     its observation the wrist camera and proprio: the touch arrives as latents), the LTD encoder
@@ -58,6 +76,7 @@ class AFPConfig:
     ltd: LTDConfig = LTDConfig()
     fusion: FusionConfig = FusionConfig()
     touch: TouchConfig = TouchConfig()
+    reflex: RLTCConfig = RLTCConfig()
     latent_channels: int = 8
 
     @property
@@ -73,3 +92,11 @@ class AFPConfig:
 AFP = AFPConfig()
 TRAIN = DP_TRAIN
 INFERENCE_STEPS = DP_INFERENCE_STEPS
+# The RLTC's stage: a 0.05M-parameter MLP on a few thousand samples.
+REFLEX_TRAIN = TrainConfig(
+    steps=3000,
+    batch_size=64,
+    eval_every=500,
+    eval_windows=256,
+    optim=OptimConfig(lr=1e-3, warmup_steps=100, total_steps=3000),
+)

@@ -49,10 +49,20 @@ class LTDEncoder(nn.Module):
         return y.reshape(n, p, y.shape[1], -1).amax(dim=(1, 3))
 
     def forward(self, current: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
-        f_c = self._pool(self.current, current)
+        return self.combine(self.current_features(current), self.predicted_features(predicted))
+
+    def current_features(self, current: torch.Tensor) -> torch.Tensor:
+        """f_c (B, width) of the current latent maps (B, P, C, h, w)."""
+        return self._pool(self.current, current)
+
+    def predicted_features(self, predicted: torch.Tensor) -> torch.Tensor:
+        """f_p (B, width) of the predicted latent maps (B, K, P, C, h, w)."""
         b, k = predicted.shape[:2]
         per_step = self._pool(self.predicted, predicted.flatten(0, 1)).reshape(b, k, -1)
-        f_p = self.temporal(per_step.transpose(1, 2)).amax(dim=-1)
+        return self.temporal(per_step.transpose(1, 2)).amax(dim=-1)
+
+    @staticmethod
+    def combine(f_c: torch.Tensor, f_p: torch.Tensor) -> torch.Tensor:
         return torch.cat([f_c, f_p, f_p - f_c], dim=-1)
 
 
@@ -135,13 +145,27 @@ class AFPEncoder(nn.Module):
 
 class AFPPolicy(DiffusionPolicy):
     """The adaptive fusion policy: the core's diffusion head on :class:`AFPEncoder`'s condition,
-    trained with ``L_act + lambda_ct * L_bce`` (the contact head's BCE on ``batch["contact"]``)."""
+    trained with ``L_act + lambda_ct * L_bce`` (the contact head's BCE on ``batch["contact"]``),
+    and beside it the reflexive controller (``reflex``) that a second stage trains."""
 
     config_class = AFPConfig
 
     def __init__(self, config: AFPConfig, shapes: ObservationShapes):
+        from vtbench.omnivta.policy.reflex import RLTC
+
         super().__init__(config.policy, shapes, encoder=AFPEncoder(config, shapes))
         self.afp_config = config
+        self.reflex = RLTC(config.latent_channels, config.reflex)
+        self.stage = "policy"
+
+    def set_stage(self, stage: str) -> None:
+        """``"policy"``: the slow policy trains (the RLTC is not in its loss); ``"reflex"``: the
+        RLTC trains on :class:`vtbench.omnivta.policy.reflex.RecoverySamples`, the rest frozen."""
+        if stage not in ("policy", "reflex"):
+            raise ValueError(f"AFP stage {stage!r}; valid: policy, reflex")
+        self.stage = stage
+        for name, p in self.named_parameters():
+            p.requires_grad_(stage == "policy" or name.startswith("reflex."))
 
     @staticmethod
     def window_kwargs(config: AFPConfig, state_columns=None, action_key: str = "action"):
@@ -150,6 +174,8 @@ class AFPPolicy(DiffusionPolicy):
         return DiffusionPolicy.window_kwargs(config.policy, state_columns, action_key)
 
     def loss(self, batch, generator):
+        if self.stage == "reflex":
+            return self.reflex.loss(batch)
         cond, _ = self.encoder.encode(batch, generator)
         mask = ~batch["action_is_pad"] if "action_is_pad" in batch else None
         act = ddpm_loss(self.unet, self.schedule, batch["action"], cond, mask, generator)

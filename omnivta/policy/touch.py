@@ -241,10 +241,18 @@ class AFPWindows(Dataset):
                 f"{base.root}: camera every {base.camera_every} control steps; the AFP's latent "
                 f"steps are {FRAMES_PER_STEP} frames, one camera period"
             )
-        touch = self._load_or_compute(models, progress)
-        self.touch = touch
-        starts = np.cumsum([0] + [len(range(0, n, FRAMES_PER_STEP)) for n in base.lengths])
-        self._row = {(i, t): starts[i] + t // FRAMES_PER_STEP for i, t in base.samples}
+        self.models = models
+        self.touch = self._load_or_compute(models, progress)
+        self._starts = np.cumsum([0] + [len(range(0, n, FRAMES_PER_STEP)) for n in base.lengths])
+        self._sample = {s: k for k, s in enumerate(base.samples)}
+
+    def row_of(self, episode: int, anchor: int) -> int:
+        """The touch row of an anchor step (a multiple of 4) of episode ``episode``."""
+        return int(self._starts[episode]) + anchor // FRAMES_PER_STEP
+
+    def sample_of(self, episode: int, anchor: int) -> int:
+        """The sample index of the window anchored at ``anchor`` of episode ``episode``."""
+        return self._sample[(episode, anchor)]
 
     def _cache_path(self, models: TouchModels) -> Path:
         from vtbench.omnivta.world_model.data import _dataset_identity
@@ -285,7 +293,7 @@ class AFPWindows(Dataset):
 
     def __getitem__(self, idx: int) -> dict:
         out = self.base[idx]
-        row = self._row[self.base.samples[idx]]
+        row = self.row_of(*self.base.samples[idx])
         for key in (CURRENT_LATENT, PREDICTED_LATENTS):
             out[key] = torch.from_numpy(self.touch[key][row].astype(np.float32))
         out[CONTACT] = torch.tensor(float(self.touch[CONTACT][row]))

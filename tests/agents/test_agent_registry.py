@@ -93,14 +93,14 @@ def test_in_tree_discovery(tmp_path, monkeypatch, clean_registry):
     omni_dir.mkdir()
     (pkg / "__init__.py").write_text(AGENT_SOURCE + "\nAGENT = make\n")
     omni = omni_dir / "fakeomni.py"
-    omni.write_text(AGENT_SOURCE + "\nAGENT = {'omnivta': make, 'omnivta_variant': make}\n")
+    omni.write_text(AGENT_SOURCE + "\nAGENT = {'fakeomni': make, 'fakeomni_variant': make}\n")
     monkeypatch.setattr(vtbench.baselines, "__path__", [*vtbench.baselines.__path__, str(base_dir)])
     monkeypatch.setattr(vtbench.omnivta, "__path__", [*vtbench.omnivta.__path__, str(omni_dir)])
     names = registry.available_agents(refresh=True)
-    assert {"fakebase", "omnivta", "omnivta_variant"} <= set(names)
+    assert {"fakebase", "fakeomni", "fakeomni_variant"} <= set(names)
     assert registry.agent_entries()["fakebase"].source == "vtbench.baselines.fakebase"
-    assert registry.agent_entries()["omnivta"].source == "vtbench.omnivta.fakeomni"
-    assert registry.make_agent("omnivta_variant").act({}).shape == (7,)
+    assert registry.agent_entries()["fakeomni_variant"].source == "vtbench.omnivta.fakeomni"
+    assert registry.make_agent("fakeomni_variant").act({}).shape == (7,)
 
 
 def test_register_agent_and_protocol_check(clean_registry):

@@ -7,8 +7,10 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
-from vtbench.omnivta.policy import OmniVTANoRLTCAgent
+import torch
+from vtbench.omnivta.policy import OmniVTAAgent, OmniVTANoRLTCAgent
 from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig, TouchConfig
+from vtbench.omnivta.policy.reflex import past_deltas
 from vtbench.omnivta.policy.touch import (
     CONDITION_STEPS,
     CONTACT,
@@ -23,7 +25,7 @@ from vtbench.omnivta.policy.touch import (
 )
 
 from tests.learning.test_policy_training import TINY
-from vtbench.agents.checkpoint import CheckpointMismatchError
+from vtbench.agents.checkpoint import CheckpointError, CheckpointMismatchError
 from vtbench.agents.protocol import episode_spec
 from vtbench.agents.runtime import ObservationHistory
 from vtbench.data import episode_file
@@ -55,15 +57,14 @@ class TinyAFPAgent(OmniVTANoRLTCAgent):
 
 @pytest.fixture(scope="module")
 def probe96(tmp_path_factory):
-    """Two probe episodes at the world model's 96 px camera (its visual latents are 6 x 6)."""
+    """Two probe episodes at the world model's 96 px camera (its visual latents are 6 x 6), one
+    of them perturbed (recovery labels for the RLTC)."""
+    from tests.conftest import PROBE
     from vtbench.data.collect import CollectConfig, collect
 
     root = tmp_path_factory.mktemp("probe96")
-    collect(
-        CollectConfig(
-            out=str(root), task="probe", objects="box", episodes=2, image_size=96, progress=False
-        )
-    )
+    settings = {**PROBE, "episodes": 2, "recovery_fraction": 0.5, "image_size": 96}
+    collect(CollectConfig(out=str(root), **settings))
     return root
 
 
@@ -193,3 +194,104 @@ def test_the_held_at_mean_diagnostic_is_refused_with_why(trained):
     agent = TinyAFPAgent(checkpoint=trained / "model.pt")
     with pytest.raises(ValueError, match="tactile-feature policies"):
         next(iter(agent.models.values())).policy.encoder.hold_tactile_at_mean(True)
+
+
+# -- the reflexive latent tactile controller ---------------------------------------------------
+class TinyOmniVTA(OmniVTAAgent):
+    name = "tiny_omnivta"
+    policy_config = TINY_AFP
+    train_config = TinyAFPAgent.train_config
+    reflex_train_config = TrainConfig(
+        steps=30, batch_size=16, checkpoint_every=30, eval_every=30, eval_windows=16
+    )
+    checkpoint_dir = None
+
+
+@pytest.fixture(scope="module")
+def trained_reflex(probe96, tmp_path_factory):
+    out = tmp_path_factory.mktemp("omnivta_run")
+    with pytest.warns(UserWarning, match="no held-out"):
+        summary = TinyOmniVTA.train("probe", probe96, out, progress=False)
+    return out, summary
+
+
+def test_past_actions_are_tcp_frame_deltas_with_the_gripper_change():
+    # A TCP whose x axis is world y and y axis world -x (a 90 degree yaw): world +y is TCP +x.
+    proprio = np.zeros(10)
+    proprio[3:6], proprio[6:9] = [0, 1, 0], [-1, 0, 0]
+    actions = np.zeros((3, 7))
+    actions[1, 1], actions[1, 6] = 0.5, 0.2
+    actions[2, 6] = -0.4
+    out = past_deltas(actions, proprio)
+    np.testing.assert_allclose(out[0, :3], [0.5, 0, 0], atol=1e-7)
+    np.testing.assert_allclose(out[:, 6], [0.2, -0.6], atol=1e-7)
+
+
+def test_the_reflex_stage_trains_on_recovery_residuals_with_the_afp_frozen(trained_reflex):
+    out, summary = trained_reflex
+    assert (out / "afp" / "model.pt").exists()  # stage 1, resumable on its own
+    from vtbench.agents.checkpoint import load_model_checkpoint
+
+    ckpt = load_model_checkpoint(out / "model.pt")
+    assert ckpt.extra["stage"] == "reflex" and ckpt.extra["recovery_samples"] > 0
+    afp = load_model_checkpoint(out / "afp" / "model.pt")
+    for key, value in afp.state_dict.items():  # the slow policy is the stage-1 EMA, unchanged
+        if not key.startswith("reflex."):
+            torch.testing.assert_close(ckpt.state_dict[key], value)
+    changed = [
+        k
+        for k in afp.state_dict
+        if k.startswith("reflex.") and not torch.equal(afp.state_dict[k], ckpt.state_dict[k])
+    ]
+    assert changed
+    assert set(summary["eval"]) >= {"rmse", "rms"}
+
+
+def test_the_recovery_target_is_the_expert_action_minus_the_slow_action(trained_reflex, probe96):
+    from vtbench.omnivta.policy import slow_actions
+    from vtbench.omnivta.policy.reflex import RESIDUAL, RecoverySamples
+
+    out, _ = trained_reflex
+    agent = TinyOmniVTA(checkpoint=out / "model.pt")
+    m = next(iter(agent.models.values()))
+    models = agent.touch[m.config.touch].models
+    windows = AFPWindows(WindowDataset(probe96, None, tactile_keys=()), models)
+    slow = slow_actions(windows, m.policy, None)
+    samples = RecoverySamples(windows, models, m.config.reflex, slow, 0)
+    k = next(j for j, (_, _, r) in enumerate(samples.rows) if r)
+    i, t, _ = samples.rows[k]
+    expert = windows.episodes[i].streams["action"].data[t]
+    np.testing.assert_allclose(samples[k][RESIDUAL].numpy(), expert - slow([(i, t)])[0], atol=1e-5)
+    normal = next(j for j, (_, _, r) in enumerate(samples.rows) if not r)
+    assert not samples[normal][RESIDUAL].any()
+
+
+def test_the_reflex_answers_touch_within_one_control_step(trained_reflex):
+    """A touch change at a step between two plans changes that step's action under the RLTC,
+    and not with the residual scaled to zero (the AFP alone): the mechanism of the paper's
+    60 Hz reflex, which an open-loop chunk cannot have."""
+    out, _ = trained_reflex
+
+    def actions(scale, poke):
+        agent = TinyOmniVTA(checkpoint=out / "model.pt", scale=scale)
+        env = gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=96)
+        obs, _ = env.reset(seed=5)
+        agent.reset(episode_spec(env), 5)
+        got = []
+        for step in range(6):
+            if poke and step == 2:  # a non-plan step
+                obs = {**obs, "tactile_left": obs["tactile_left"] + 0.5}
+            got.append(agent.act(obs))
+            obs, *_ = env.step(got[-1])
+        env.close()
+        return np.stack(got)
+
+    base, poked = actions(None, False), actions(None, True)
+    np.testing.assert_array_equal(base[:2], poked[:2])
+    assert not np.allclose(base[2], poked[2])
+    np.testing.assert_array_equal(actions(0.0, False)[2], actions(0.0, True)[2])
+
+
+def test_omnivta_refuses_a_checkpoint_without_the_reflex(trained):
+    with pytest.raises(CheckpointError, match="omnivta_no_rltc"):
+        TinyOmniVTA(checkpoint=trained / "model.pt")

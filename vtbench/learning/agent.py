@@ -436,9 +436,11 @@ class DiffusionPolicyAgent(ChunkedAgent):
         progress: bool,
         config: TrainConfig | None = None,
         extra: dict[str, Any] | None = None,
+        metric=None,
     ) -> Trainer:
-        """The :class:`Trainer` of ``policy`` on the run's windows (``config`` / ``extra``: a
-        stage's own settings and checkpoint entries, default the run's)."""
+        """The :class:`Trainer` of ``policy`` on the run's windows (``config`` / ``extra`` /
+        ``metric``: a stage's own settings, checkpoint entries and held-out metric, default the
+        run's and the action error)."""
         return Trainer(
             policy,
             run.train_set,
@@ -449,6 +451,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             {"policy": run.policy, "shapes": run.shapes},
             {**run.extra, **(extra or {})},
             progress,
+            metric,
         )
 
     @classmethod

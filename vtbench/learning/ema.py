@@ -4,7 +4,8 @@ The decay warms up as a power law of the optimisation step,
 ``decay = 1 - (1 + step / inv_gamma) ** -power``, clamped to ``[min_decay, max_decay]``: early on
 the average follows the fast-changing weights closely (decay 0 at step 0, about 0.9 after 20
 steps and 0.99 after 460 at power 0.75), later it averages over thousands of steps. Floating
-parameters and buffers are averaged; integer buffers are copied. The average lives in a separate
+parameters and buffers are averaged (an entry equal to its average, e.g. a part frozen in a later
+training stage, is left bit-equal rather than re-rounded); integer buffers are copied. The average lives in a separate
 copy of the model (:attr:`EMA.model`), in eval mode, which is what a checkpoint saves for
 inference.
 """
@@ -44,7 +45,7 @@ class EMA:
         src = source.state_dict()
         for name, avg in self.model.state_dict().items():
             new = src[name]
-            if avg.is_floating_point():
-                avg.mul_(self.decay).add_(new.detach(), alpha=1.0 - self.decay)
-            else:
+            if not avg.is_floating_point():
                 avg.copy_(new)
+            elif not torch.equal(avg, new):  # equal (a frozen part): the average is exact
+                avg.mul_(self.decay).add_(new.detach(), alpha=1.0 - self.decay)
