@@ -359,8 +359,11 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
 
     The plan latency is the median time of ``plan`` on a real observation window (one 15 Hz
     chunk); the control-step cost is the mean time of ``act`` over whole plan periods (the plan
-    amortised over its 4 control steps plus the interpolation), env stepping excluded; memory is
-    the resident set of the process running the env and the agent (torch included).
+    amortised over its 4 control steps plus the interpolation), env stepping excluded; the fast
+    step is the median time of ``act`` at the steps between plans, i.e. what an agent does at
+    the control rate (a decoder step, a force loop, a reflex; the interpolation alone for an
+    open-loop chunk); memory is the resident set of the process running the env and the agent
+    (torch included).
     """
     import gymnasium as gym
 
@@ -374,11 +377,14 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
         env = gym.make(get_task(family).env_id(), **agent.env_kwargs)
         obs, _ = env.reset(seed=0)
         agent.reset(episode_spec(env), 0)
-        act_times, plan_times = [], []
+        act_times, plan_times, fast_times = [], [], []
         for i in range(4 * plans):
+            planned = agent.plans
             t0 = time.perf_counter()
             action = agent.act(obs)
             act_times.append(time.perf_counter() - t0)
+            if agent.plans == planned:
+                fast_times.append(act_times[-1])
             obs, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:  # a failed episode: start the next one
                 obs, _ = env.reset(seed=i + 1)
@@ -397,6 +403,7 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
             "train_steps": ckpt.extra.get("step"),
             "plan_ms": 1e3 * float(np.median(plan_times)),
             "control_step_ms": 1e3 * float(np.mean(act_times)),
+            "fast_step_ms": 1e3 * float(np.median(fast_times)) if fast_times else float("nan"),
             "process_rss_mb": rss_mb(),
         }
     return rows
@@ -480,7 +487,8 @@ def run_bench(args) -> int:
             print(
                 f"agent {name:<12} {family:<9} {r['parameters'] / 1e6:.2f}M params, "
                 f"{r['checkpoint_mb']:.1f} MB, trained {r['train_minutes']:.0f} min, plan "
-                f"{r['plan_ms']:.1f} ms, control step {r['control_step_ms']:.1f} ms, process "
+                f"{r['plan_ms']:.1f} ms, control step {r['control_step_ms']:.1f} ms (fast step "
+                f"{r['fast_step_ms']:.2f} ms), process "
                 f"{r['process_rss_mb']:.0f} MiB"
             )
     if args.eval:
