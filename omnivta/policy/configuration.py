@@ -22,15 +22,24 @@ from vtbench.learning.trainer import TrainConfig
 
 @dataclass(frozen=True)
 class LTDConfig:
+    """``representation``: the paper's AFP ablation of the tactile representation, ``"ltd"``
+    (f_t = concat(f_c, f_p, f_p - f_c)), ``"concat"`` (concat(f_c, f_p) projected linearly to
+    the same width) or ``"current"`` (f_c alone, projected likewise: no prediction)."""
+
     width: int = 64  # channels of f_c and f_p (f_t has 3 x width)
     temporal_kernel: int = 3  # the 1-D conv over the predicted steps
+    representation: str = "ltd"
 
 
 @dataclass(frozen=True)
 class FusionConfig:
+    """``gating=False`` is the paper's ablation "direct concatenation": f_vt = concat(f_v,
+    proj(f_t)), no weights (the contact head is still trained)."""
+
     contact_hidden: int = 64  # the contact MLP's hidden width
     gate_hidden: int = 64  # the gate's first fully connected layer
     contact_weight: float = 0.2  # lambda_ct
+    gating: bool = True
 
 
 @dataclass(frozen=True)

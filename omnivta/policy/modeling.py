@@ -27,12 +27,20 @@ from vtbench.learning.diffusion import ddpm_loss
 from vtbench.learning.encoders import encode_frames
 from vtbench.learning.policy import DiffusionPolicy, ObservationEncoder, ObservationShapes
 
+REPRESENTATIONS = ("ltd", "concat", "current")
+
 
 class LTDEncoder(nn.Module):
-    """(current (B, P, C, h, w), predicted (B, K, P, C, h, w)) -> f_t (B, 3 * width)."""
+    """(current (B, P, C, h, w), predicted (B, K, P, C, h, w)) -> f_t (B, 3 * width); the
+    ablations ``concat`` and ``current`` project their features to the same width."""
 
     def __init__(self, channels: int, config: LTDConfig = LTDConfig()):
         super().__init__()
+        if config.representation not in REPRESENTATIONS:
+            raise ValueError(
+                f"tactile representation {config.representation!r}; valid: "
+                f"{', '.join(REPRESENTATIONS)}"
+            )
         w = config.width
         self.config = config
         self.current = nn.Sequential(nn.Conv2d(channels, w, 3, padding=1), nn.ReLU())
@@ -40,6 +48,8 @@ class LTDEncoder(nn.Module):
         k = config.temporal_kernel
         self.temporal = nn.Sequential(nn.Conv1d(w, w, k, padding=k // 2), nn.ReLU())
         self.out_dim = 3 * w
+        inputs = {"ltd": 0, "concat": 2 * w, "current": w}[config.representation]
+        self.project = nn.Linear(inputs, self.out_dim) if inputs else None
 
     @staticmethod
     def _pool(conv: nn.Module, maps: torch.Tensor) -> torch.Tensor:
@@ -61,9 +71,13 @@ class LTDEncoder(nn.Module):
         per_step = self._pool(self.predicted, predicted.flatten(0, 1)).reshape(b, k, -1)
         return self.temporal(per_step.transpose(1, 2)).amax(dim=-1)
 
-    @staticmethod
-    def combine(f_c: torch.Tensor, f_p: torch.Tensor) -> torch.Tensor:
-        return torch.cat([f_c, f_p, f_p - f_c], dim=-1)
+    def combine(self, f_c: torch.Tensor, f_p: torch.Tensor) -> torch.Tensor:
+        representation = self.config.representation
+        if representation == "ltd":
+            return torch.cat([f_c, f_p, f_p - f_c], dim=-1)
+        if representation == "concat":
+            return self.project(torch.cat([f_c, f_p], dim=-1))
+        return self.project(f_c)
 
 
 class AdaptiveFusion(nn.Module):
@@ -89,6 +103,9 @@ class AdaptiveFusion(nn.Module):
         self, f_t: torch.Tensor, f_v: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         logit = self.contact(f_t)[:, 0]
+        if not self.config.gating:  # the ablation: direct concatenation, equal weights
+            w_t = torch.full_like(f_v, 0.5)
+            return torch.cat([f_v, self.project(f_t)], dim=-1), logit, w_t
         w_t = torch.sigmoid(self.gate(torch.cat([logit[:, None], f_t], dim=-1)))
         fused = torch.cat([(1.0 - w_t) * f_v, w_t * self.project(f_t)], dim=-1)
         return fused, logit, w_t

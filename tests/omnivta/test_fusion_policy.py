@@ -3,6 +3,7 @@ the contact-gated fusion (weights that sum to one per channel, driven by the con
 
 import dataclasses
 
+import pytest
 import torch
 from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig
 from vtbench.omnivta.policy.modeling import AdaptiveFusion, AFPPolicy, LTDEncoder
@@ -136,3 +137,28 @@ def test_the_afp_trains_on_action_and_contact_and_predicted_touch_reaches_the_ch
     b = policy.sample(other, torch.Generator().manual_seed(1))
     assert a.shape == (4, 6, 7) and not torch.allclose(a, b)
     assert enc.last_tactile_weight.shape == (4, enc.fusion.project.out_features)
+
+
+def test_the_representation_ablations_keep_the_width_and_read_what_they_say():
+    """The paper's tactile-representation rows: current only (no prediction reaches f_t),
+    direct concatenation of current and predicted features, and the LTD; all the same width."""
+    gen = torch.Generator().manual_seed(5)
+    cur, pred = latents(2, gen), latents(2, gen, K)
+    other = pred * 2.0 + 1.0
+    for representation, reads_prediction in (("current", False), ("concat", True), ("ltd", True)):
+        torch.manual_seed(0)
+        ltd = LTDEncoder(C, LTDConfig(width=16, representation=representation))
+        assert ltd(cur, pred).shape == (2, 48)
+        assert torch.equal(ltd(cur, pred), ltd(cur, other)) != reads_prediction
+    with pytest.raises(ValueError, match="valid: ltd, concat, current"):
+        LTDEncoder(C, LTDConfig(representation="sum"))
+
+
+def test_without_gating_the_fusion_is_a_plain_concatenation():
+    torch.manual_seed(0)
+    fusion = AdaptiveFusion(48, 32, FusionConfig(contact_hidden=16, gate_hidden=16, gating=False))
+    gen = torch.Generator().manual_seed(6)
+    f_t, f_v = torch.randn(3, 48, generator=gen), torch.randn(3, 32, generator=gen)
+    fused, logit, w_t = fusion(f_t, f_v)
+    torch.testing.assert_close(fused, torch.cat([f_v, fusion.project(f_t)], dim=-1))
+    assert logit.shape == (3,) and torch.equal(w_t, torch.full_like(f_v, 0.5))
