@@ -295,3 +295,20 @@ def test_the_reflex_answers_touch_within_one_control_step(trained_reflex):
 def test_omnivta_refuses_a_checkpoint_without_the_reflex(trained):
     with pytest.raises(CheckpointError, match="omnivta_no_rltc"):
         TinyOmniVTA(checkpoint=trained / "model.pt")
+
+
+def test_the_gating_figure_traces_the_gate_at_every_plan(trained_reflex, tmp_path):
+    from vtbench.omnivta.policy.figures import gating_traces, plot_gating, plot_reflex
+
+    out, _ = trained_reflex
+    agent = TinyOmniVTA(checkpoint=out / "model.pt")
+    traces = gating_traces(agent, ["probe"])
+    rows = traces["probe"]["rows"]
+    weights = [r["last_tactile_weight"] for r in rows[1:]]
+    assert all(0.0 < w < 1.0 for w in weights)
+    assert len(rows) > 8
+    plot_gating(traces, tmp_path / "gating.png")
+    residual = [{**r, "last_residual": [0.1, 0, 0, 0, 0, 0, 0]} for r in rows]
+    fake = {"omnivta": {"rows": residual, "perturbation_step": 5}}
+    plot_reflex(fake, "probe", tmp_path / "reflex.png")
+    assert (tmp_path / "gating.png").stat().st_size > 0 and (tmp_path / "reflex.png").exists()

@@ -79,8 +79,12 @@ def _mean(values: list[float]) -> float | None:
     return float(sum(values) / len(values)) if values else None
 
 
-def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
+def run_episode(env, agent, item: WorkItem, observer=None) -> dict[str, Any]:
     """Runs one episode of ``item`` with ``agent`` on ``env`` and returns its record.
+
+    ``observer``: an object whose ``capture(force=False)`` is called after the reset (with
+    ``force=True``) and after every step, e.g. :class:`vtbench.eval.video.EpisodeVideo` or
+    :class:`vtbench.eval.trace.EpisodeTrace`.
 
     Besides the outcome it records the contact statistics every family shares (the effective
     contact ratio, the peak pad normal force, the counts of contact steps per decile of the pad's
@@ -106,8 +110,8 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
             f"obs_mode={env.unwrapped.obs_mode!r} does not provide (it has {sorted(obs)}); "
             f"declare the env kwargs it needs in its env_kwargs attribute"
         )
-    if video is not None:
-        video.capture(force=True)
+    if observer is not None:
+        observer.capture(force=True)
     tangential, deformation, areas = [], [], []
     peak_force = 0.0
     total = 0.0
@@ -132,8 +136,8 @@ def run_episode(env, agent, item: WorkItem, video=None) -> dict[str, Any]:
                 broke_at = int(info["step"])
             elif broke_at is not None and recovered_at is None and contact:
                 recovered_at = int(info["step"])
-        if video is not None:
-            video.capture()
+        if observer is not None:
+            observer.capture()
     applied = [{k: v for k, v in p.items() if k != "body"} for p in info.get("perturbations", [])]
     return {
         "type": "episode",
