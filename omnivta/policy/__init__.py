@@ -35,7 +35,7 @@ from vtbench.omnivta.policy.configuration import (
     TouchConfig,
 )
 from vtbench.omnivta.policy.modeling import AFPPolicy
-from vtbench.omnivta.policy.reflex import current_frame_latent, past_deltas
+from vtbench.omnivta.policy.reflex import current_frame_latent, latent_index, past_deltas
 from vtbench.omnivta.policy.touch import (
     CONDITION_STEPS,
     CURRENT_LATENT,
@@ -166,7 +166,7 @@ class OmniVTAAgent(OmniVTANoRLTCAgent):
                 )
         self.scale_given = scale
         self._executed: deque[np.ndarray] = deque(maxlen=1)
-        self._expected: torch.Tensor | None = None
+        self._expected: dict[int, torch.Tensor] = {}
         self.last_residual = np.zeros(7)
 
     def on_reset(self, spec, seed: int) -> None:
@@ -177,10 +177,7 @@ class OmniVTAAgent(OmniVTANoRLTCAgent):
 
     def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
         chunk = super().plan(window)
-        with torch.no_grad():
-            self._expected = self.active.policy.reflex.expected(
-                self.planned_touch[PREDICTED_LATENTS]
-            )
+        self._expected = {}  # f_p per predicted latent of this plan, computed when first needed
         return chunk
 
     def correct(self, obs: dict[str, np.ndarray], slow_action: np.ndarray) -> np.ndarray:
@@ -189,9 +186,13 @@ class OmniVTAAgent(OmniVTANoRLTCAgent):
         fields = np.stack([np.asarray(obs[p], np.float32)[None] for p in PAD_KEYS])
         current = torch.from_numpy(current_frame_latent(models, fields).astype(np.float32))
         past = past_deltas(np.stack(self._executed), obs["proprio"])
+        predicted = self.planned_touch[PREDICTED_LATENTS]
+        k = latent_index(self._since_plan, predicted.shape[1])
         with torch.no_grad():
+            if k not in self._expected:
+                self._expected[k] = m.policy.reflex.expected(predicted[:, k])
             residual = m.policy.reflex.residual(
-                current, self._expected, torch.from_numpy(past)[None]
+                current, self._expected[k], torch.from_numpy(past)[None]
             )
         self.last_residual = residual[0].numpy().astype(np.float64)
         return self.last_residual

@@ -9,9 +9,11 @@ The paper's section 4.4. Every control step it reads
 * the **past h executed actions as deltas in the TCP frame**: translation and rotation rotated
   into the current TCP frame, the gripper as the change of its width target;
 
-encodes the two latent inputs with its own LTD encoder (``f_c``, ``f_p``, ``f_p - f_c``: what
-touch now differs from what the plan expects) and returns a 7-D residual from a 3-layer MLP. The
-final action is ``slow + scale * residual``.
+encodes the two latent maps with its own LTD encoder (``f_c``, ``f_p``, ``f_p - f_c``: how touch
+now departs from what the plan expects) and returns a 7-D residual from a 3-layer MLP. The final
+action is ``slow + scale * residual``. The agent replans every 4 control steps, like every
+chunked agent here, so it reads the first predicted latent; a longer execution horizon reads
+the later ones.
 
 **Training** (:class:`RecoverySamples`): the expert's recovery steps after a perturbation (the
 standard sets' ``recovery`` labels) with the target "the expert's action minus the slow
@@ -35,8 +37,15 @@ from vtbench.learning.trainer import ACTION_NAMES, HeldOutMetric
 from vtbench.sim.camera import rotation_from_columns
 
 FRAMES_PER_LATENT = 4
+EXPECTED_LATENT = "expected_latent"  # (B, P, C, h, w): the plan's predicted latent for this step
 PAST_ACTIONS = "past_actions"  # (B, h, 7): the executed actions as TCP-frame deltas
 RESIDUAL = "residual"  # (B, 7): the target residual (env action units)
+
+
+def latent_index(step_in_chunk: int, latents: int) -> int:
+    """The predicted latent that stands for control step ``step_in_chunk`` of a chunk (0 = the
+    plan's step): the prediction upsampled 4x, nearest, the last held past its end."""
+    return min(int(step_in_chunk) // FRAMES_PER_LATENT, int(latents) - 1)
 
 
 def past_deltas(actions: np.ndarray, proprio: np.ndarray) -> np.ndarray:
@@ -63,7 +72,7 @@ def current_frame_latent(models: TouchModels, frames: np.ndarray) -> np.ndarray:
 
 
 class RLTC(nn.Module):
-    """(current (B, P, C, h, w), predicted (B, K, P, C, h, w), past (B, h, 7)) -> (B, 7)."""
+    """(current (B, P, C, h, w), expected (B, P, C, h, w), past (B, h, 7)) -> (B, 7)."""
 
     def __init__(self, latent_channels: int, config: RLTCConfig = RLTCConfig()):
         super().__init__()
@@ -80,19 +89,20 @@ class RLTC(nn.Module):
         nn.init.zeros_(self.mlp[-1].weight)  # starts as no correction
         nn.init.zeros_(self.mlp[-1].bias)
 
-    def expected(self, predicted: torch.Tensor) -> torch.Tensor:
-        """f_p of a plan's predicted latents, upsampled to the control rate (once per plan)."""
-        return self.ltd.predicted_features(predicted.repeat_interleave(FRAMES_PER_LATENT, dim=1))
+    def expected(self, latent: torch.Tensor) -> torch.Tensor:
+        """f_p (B, width) of the predicted latent of a control step (B, P, C, h, w); the agent
+        computes it once per predicted step."""
+        return self.ltd.predicted_features(latent[:, None])
 
     def residual(self, current: torch.Tensor, f_p: torch.Tensor, past: torch.Tensor):
         f_t = self.ltd.combine(self.ltd.current_features(current), f_p)
         return self.mlp(torch.cat([f_t, past.flatten(1)], dim=-1))
 
-    def forward(self, current, predicted, past) -> torch.Tensor:
-        return self.residual(current, self.expected(predicted), past)
+    def forward(self, current, expected, past) -> torch.Tensor:
+        return self.residual(current, self.expected(expected), past)
 
     def loss(self, batch) -> torch.Tensor:
-        pred = self(batch[CURRENT_LATENT], batch[PREDICTED_LATENTS], batch[PAST_ACTIONS])
+        pred = self(batch[CURRENT_LATENT], batch[EXPECTED_LATENT], batch[PAST_ACTIONS])
         return ((pred - batch[RESIDUAL]) ** 2).mean()
 
 
@@ -110,9 +120,7 @@ class ResidualError(HeldOutMetric):
 
         batch = collate(dataset, indices)
         with torch.no_grad():
-            pred = model.reflex(
-                batch[CURRENT_LATENT], batch[PREDICTED_LATENTS], batch[PAST_ACTIONS]
-            )
+            pred = model.reflex(batch[CURRENT_LATENT], batch[EXPECTED_LATENT], batch[PAST_ACTIONS])
         target = batch[RESIDUAL]
         rmse = ((pred - target) ** 2).mean(0).sqrt().numpy()
         return rmse, (target**2).mean(0).sqrt().numpy()
@@ -129,7 +137,7 @@ class RecoverySamples(Dataset):
 
         rng = np.random.default_rng([int(seed), 0x2E71])
         h = config.history
-        rows, targets, currents, pasts, anchors = [], [], [], [], []
+        rows, targets, currents, pasts, anchors, offsets = [], [], [], [], [], []
         for i, file in enumerate(windows.files):
             ep = episode_file.load_episode(
                 file, (*PAD_KEYS, "proprio", "contact", windows.action_key), state=False
@@ -162,6 +170,7 @@ class RecoverySamples(Dataset):
             fields = np.stack([ep.streams[pad].at(chosen) for pad in PAD_KEYS])
             currents.append(current_frame_latent(models, fields))
             anchors.extend(windows.row_of(i, int(t) - int(t) % FRAMES_PER_LATENT) for t in chosen)
+            offsets.extend(int(t) % FRAMES_PER_LATENT for t in chosen)
             is_rec = recovery[chosen]
             targets.append(np.where(is_rec[:, None], actions[chosen], 0.0))
             rows.extend((i, int(t), bool(r)) for t, r in zip(chosen, is_rec, strict=True))
@@ -172,6 +181,7 @@ class RecoverySamples(Dataset):
         self.current = np.concatenate(currents)
         self.past = np.stack(pasts)
         self.anchor = np.asarray(anchors)
+        self.offset = np.asarray(offsets)  # the step's index in its chunk
         self.predicted = windows.touch[PREDICTED_LATENTS]
         target = np.concatenate(targets).astype(np.float32)
         recovering = np.array([r for _, _, r in rows])
@@ -183,12 +193,15 @@ class RecoverySamples(Dataset):
     def __len__(self) -> int:
         return len(self.rows)
 
+    def expected(self, idx: int) -> np.ndarray:
+        """The plan's predicted latent for sample ``idx``'s step (float16)."""
+        predicted = self.predicted[self.anchor[idx]]
+        return predicted[latent_index(self.offset[idx], len(predicted))]
+
     def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
         return {
             CURRENT_LATENT: torch.from_numpy(self.current[idx].astype(np.float32)),
-            PREDICTED_LATENTS: torch.from_numpy(
-                self.predicted[self.anchor[idx]].astype(np.float32)
-            ),
+            EXPECTED_LATENT: torch.from_numpy(self.expected(idx).astype(np.float32)),
             PAST_ACTIONS: torch.from_numpy(self.past[idx]),
             RESIDUAL: torch.from_numpy(self.target[idx]),
         }

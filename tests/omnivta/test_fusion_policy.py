@@ -162,3 +162,48 @@ def test_without_gating_the_fusion_is_a_plain_concatenation():
     fused, logit, w_t = fusion(f_t, f_v)
     torch.testing.assert_close(fused, torch.cat([f_v, fusion.project(f_t)], dim=-1))
     assert logit.shape == (3,) and torch.equal(w_t, torch.full_like(f_v, 0.5))
+
+
+def test_each_predicted_latent_stands_for_exactly_four_control_steps():
+    from vtbench.omnivta.policy.reflex import latent_index
+
+    steps = [latent_index(j, K) for j in range(4 * K)]
+    assert [steps.count(k) for k in range(K)] == [4] * K
+    assert steps == sorted(steps) and latent_index(4 * K + 3, K) == K - 1  # held past the end
+
+
+def test_the_reflex_learns_to_answer_departures_from_the_prediction_only():
+    """A toy set: normal-contact samples touch as predicted (target zero); abnormal ones depart
+    from the prediction and the target is a correction proportional to the departure. Trained
+    with the RLTC's loss, its output stays near zero on normal samples and follows the
+    correction where the observed latent departs from the predicted one."""
+    from vtbench.omnivta.policy.configuration import RLTCConfig
+    from vtbench.omnivta.policy.reflex import RLTC
+
+    torch.manual_seed(0)
+    reflex = RLTC(C, RLTCConfig(ltd=LTDConfig(width=16), hidden=(64, 64)))
+    gen = torch.Generator().manual_seed(7)
+    opt = torch.optim.Adam(reflex.parameters(), lr=3e-3)
+
+    def batch(n):
+        expected = latents(n, gen)
+        abnormal = torch.rand(n, generator=gen) < 0.5
+        push = torch.randn(n, generator=gen) * abnormal
+        current = expected + push[:, None, None, None, None] + 0.02 * latents(n, gen)
+        target = torch.zeros(n, 7)
+        target[:, 2] = -0.5 * push  # e.g. back off along z by the excess
+        past = torch.zeros(n, reflex.config.history, 7)
+        return current, expected, past, target, abnormal
+
+    for _ in range(400):
+        current, expected, past, target, _ = batch(64)
+        loss = ((reflex(current, expected, past) - target) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        current, expected, past, target, abnormal = batch(512)
+        out = reflex(current, expected, past)
+    scale = target[abnormal, 2].abs().mean()
+    assert out[~abnormal].abs().mean() < 0.15 * scale
+    assert (out[abnormal, 2] - target[abnormal, 2]).abs().mean() < 0.35 * scale
