@@ -55,6 +55,16 @@ class TinyAFPAgent(OmniVTANoRLTCAgent):
     checkpoint_dir = None
 
 
+@pytest.fixture(scope="module", autouse=True)
+def touch_cache(tmp_path_factory):
+    """The touch cache of these tests' sets under a temporary folder, not the repo's runs/."""
+    from vtbench.omnivta.policy import touch
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(touch, "CACHE_DIR", tmp_path_factory.mktemp("afp_cache"))
+        yield
+
+
 @pytest.fixture(scope="module")
 def probe96(tmp_path_factory):
     """Two probe episodes at the world model's 96 px camera (its visual latents are 6 x 6), one
