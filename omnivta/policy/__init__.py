@@ -66,8 +66,18 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
     checkpoint_dir = Path(__file__).parent / "checkpoints"
     policy_class = AFPPolicy
 
-    def __init__(self, checkpoint: str | Path | None = None, inference_steps: int | None = None):
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        inference_steps: int | None = None,
+        prediction_noise: float = 0.0,
+    ):
         super().__init__(checkpoint, inference_steps)
+        if prediction_noise < 0:
+            raise ValueError(f"prediction_noise={prediction_noise!r} must be >= 0")
+        # The paper's "success against prediction accuracy": Gaussian noise of this std (in
+        # the standardised latent units) added to every predicted latent, seeded per plan.
+        self.prediction_noise = float(prediction_noise)
         self.features = (*self.features, *PAD_KEYS)
         # 24 tactile frames (the encoder's context) and the proprio of every control step of
         # the world model's condition; the policy's two proprio samples are taken from it.
@@ -100,6 +110,11 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
     def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
         m = self.active
         touch = self.touch[m.config.touch](window, self.history.step)
+        if self.prediction_noise > 0:
+            gen = np.random.default_rng([int(self.seed), self.history.step, 0x0D15])
+            predicted = touch[PREDICTED_LATENTS].astype(np.float32)
+            noise = gen.normal(0.0, self.prediction_noise, predicted.shape)
+            touch = {**touch, PREDICTED_LATENTS: (predicted + noise).astype(np.float16)}
         # The policy's proprio samples are the camera frames' (DP's), every camera period.
         n = m.config.observation.proprio_samples
         stride = max(1, round(self.control_hz / self.spec.camera_hz))
@@ -155,8 +170,9 @@ class OmniVTAAgent(OmniVTANoRLTCAgent):
         checkpoint: str | Path | None = None,
         inference_steps: int | None = None,
         scale: float | None = None,
+        prediction_noise: float = 0.0,
     ):
-        super().__init__(checkpoint, inference_steps)
+        super().__init__(checkpoint, inference_steps, prediction_noise)
         for m in self.models.values():
             if m.checkpoint.extra.get("stage") != "reflex":
                 raise CheckpointError(

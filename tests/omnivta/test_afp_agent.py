@@ -322,3 +322,19 @@ def test_the_gating_figure_traces_the_gate_at_every_plan(trained_reflex, tmp_pat
     fake = {"omnivta": {"rows": residual, "perturbation_step": 5}}
     plot_reflex(fake, "probe", tmp_path / "reflex.png")
     assert (tmp_path / "gating.png").stat().st_size > 0 and (tmp_path / "reflex.png").exists()
+
+
+def test_degraded_predictions_change_the_plan_and_zero_noise_is_the_agent(trained):
+    def first_chunk(noise):
+        agent = TinyAFPAgent(checkpoint=trained / "model.pt", prediction_noise=noise)
+        env = gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=96)
+        obs, _ = env.reset(seed=2)
+        agent.reset(episode_spec(env), 2)
+        agent.act(obs)
+        env.close()
+        return agent._slow
+
+    np.testing.assert_array_equal(first_chunk(0.0), first_chunk(0.0))
+    assert not np.allclose(first_chunk(0.0), first_chunk(2.0))
+    with pytest.raises(ValueError, match="must be >= 0"):
+        TinyAFPAgent(checkpoint=trained / "model.pt", prediction_noise=-1.0)
