@@ -265,12 +265,13 @@ class WorldModel(nn.Module):
         return {"loss": loss, **{n: v.detach() for n, v in terms.items()}}
 
     def _stream_error(self, stream: Stream, x0, k, emb, generator) -> torch.Tensor:
-        """Squared noise-prediction error (B, K, S, C) of a stream; the conditioning steps are
-        clean (the temporal mask), the generated ones noised to step ``k``."""
+        """Squared error (B, K, S, C) of a stream's noise (or clean-sample) prediction; the
+        conditioning steps are clean (the temporal mask), the generated ones noised to step
+        ``k``."""
         noise = torch.randn(x0.shape, generator=generator)
         m = self.mask[None, :, None, None]
         noisy = m * x0 + (1 - m) * self.schedule.add_noise(x0, noise, k)
-        return (stream(noisy, self.mask, emb) - noise) ** 2
+        return (stream(noisy, self.mask, emb) - self.schedule.target(x0, noise)) ** 2
 
     # -- prediction -----------------------------------------------------------------------------
     @torch.no_grad()

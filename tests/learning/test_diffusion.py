@@ -123,3 +123,31 @@ def test_masked_loss_ignores_padding():
     g = torch.Generator().manual_seed(0)
     assert float(ddpm_loss(model, schedule, x0, mask=mask, generator=g)) < 1e-8
     assert float(ddpm_loss(model, schedule, x0, generator=g)) > 10.0
+
+
+def test_the_clean_sample_parametrisation_samples_the_same_law():
+    """prediction="sample": the network outputs x0. The exact x0 predictor (derived from the
+    exact epsilon one) walked by DDIM gives the epsilon sampler's chunks to float rounding, and
+    the loss's target is the clean chunk."""
+    eps_schedule = NoiseSchedule()
+    x0_schedule = NoiseSchedule(DiffusionConfig(prediction="sample"))
+    abar = eps_schedule.alphas_cumprod.float()
+    eps = exact_denoiser(eps_schedule)
+
+    def x0_model(x, k, cond):
+        a = abar[k].reshape(-1, 1, 1)
+        return (x - (1 - a).sqrt() * eps(x, k, cond)) / a.sqrt()
+
+    noise = torch.randn(500, 1, 1, generator=torch.Generator().manual_seed(1))
+    a = ddim_sample(eps, eps_schedule, (500, 1, 1), noise=noise)
+    b = ddim_sample(x0_model, x0_schedule, (500, 1, 1), noise=noise)
+    torch.testing.assert_close(a, b, atol=1e-4, rtol=0)
+    x0 = torch.full((2, 3, 1), 0.5)
+
+    def zeros(x, k, cond):
+        return torch.zeros_like(x)
+
+    loss = ddpm_loss(zeros, x0_schedule, x0, generator=torch.Generator().manual_seed(0))
+    assert float(loss) == pytest.approx(0.25)  # (0 - x0)^2, not the noise's
+    with pytest.raises(ValueError, match="valid diffusion prediction types: epsilon, sample"):
+        NoiseSchedule(DiffusionConfig(prediction="v"))

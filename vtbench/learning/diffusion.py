@@ -6,8 +6,11 @@ Dhariwal: ``abar(t) = cos^2((t + s) / (1 + s) * pi / 2)``, s = 0.008, discretise
 capped at 0.999 so the last step stays invertible. Unlike DDPM's linear schedule it does not
 destroy most of the signal within the first third of the steps.
 
-Training (:func:`ddpm_loss`): the network predicts ``eps`` from ``(x_k, k, condition)``; the loss
-is the mean squared error, optionally masked (padded chunk entries past an episode's end).
+Training (:func:`ddpm_loss`): the network predicts ``eps`` from ``(x_k, k, condition)``
+(``prediction="epsilon"``), or the clean sample ``x0`` itself (``prediction="sample"``, which
+Diffusion Policy's reference also offers: its errors do not grow by ``1 / sqrt(abar_k)`` at the
+noisiest steps); the loss is the mean squared error against that target, optionally masked
+(padded chunk entries past an episode's end).
 
 Inference (:func:`ddim_sample`): DDIM (Song et al.) walks a subsequence of the training steps
 (``inference_steps``, 10 by default: 90, 80, .., 0 of 100) from pure noise. At each step the
@@ -43,7 +46,7 @@ def squared_cosine_betas(steps: int, max_beta: float = 0.999, s: float = 0.008) 
 
 
 SCHEDULES = {"squared_cosine": squared_cosine_betas}
-PREDICTIONS = ("epsilon",)
+PREDICTIONS = ("epsilon", "sample")
 
 
 class NoiseSchedule:
@@ -71,6 +74,16 @@ class NoiseSchedule:
         a = a.reshape(-1, *([1] * (x0.ndim - 1)))
         return a.sqrt() * x0 + (1 - a).sqrt() * noise
 
+    def target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """What the network is trained to output: the noise or the clean sample."""
+        return x0 if self.config.prediction == "sample" else noise
+
+    def split(self, x: torch.Tensor, out: torch.Tensor, a: float):
+        """(x0, eps) of a network output at a noisy sample ``x`` with signal fraction ``a``."""
+        if self.config.prediction == "sample":
+            return out, (x - math.sqrt(a) * out) / math.sqrt(1 - a)
+        return (x - math.sqrt(1 - a) * out) / math.sqrt(a), out
+
     def inference_timesteps(self, steps: int | None = None) -> list[int]:
         """DDIM's steps, evenly spaced from 0: e.g. 90, 80, .., 0 for 10 of 100."""
         n = self.config.inference_steps if steps is None else int(steps)
@@ -89,7 +102,8 @@ def ddpm_loss(
     mask: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
 ) -> torch.Tensor:
-    """Epsilon-prediction loss of ``model`` on clean chunks ``x0`` (B, T, A).
+    """The denoising loss of ``model`` on clean chunks ``x0`` (B, T, A) (its target per
+    ``prediction``: the noise or the clean chunk).
 
     Draws one step per sample uniformly from the training steps and one noise tensor;
     ``mask`` (B, T) marks the entries that count (False: padding past the episode's end).
@@ -99,7 +113,7 @@ def ddpm_loss(
     noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
     k = k.to(x0.device)
     pred = model(schedule.add_noise(x0, noise, k), k, cond)
-    err = (pred - noise) ** 2
+    err = (pred - schedule.target(x0, noise)) ** 2
     if mask is None:
         return err.mean()
     m = mask.to(err.dtype)[..., None].expand_as(err)
@@ -130,8 +144,7 @@ def ddim_sample(
     for i, k in enumerate(ks):
         a = float(abar[k])
         a_prev = float(abar[ks[i + 1]]) if i + 1 < len(ks) else 1.0
-        eps = model(x, torch.full((shape[0],), k, device=device), cond)
-        x0 = (x - math.sqrt(1 - a) * eps) / math.sqrt(a)
+        x0, eps = schedule.split(x, model(x, torch.full((shape[0],), k, device=device), cond), a)
         if cfg.clip_sample > 0:
             x0 = x0.clamp(-cfg.clip_sample, cfg.clip_sample)
             eps = (x - math.sqrt(a) * x0) / math.sqrt(1 - a)
