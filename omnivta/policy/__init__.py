@@ -103,6 +103,9 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
         self.last_contact_probability = float("nan")
         self.last_tactile_weight = float("nan")
 
+    def reads_tactile_fields(self, model) -> bool:
+        return True  # through the TactileVAE, whose latent map is sized by the lattice
+
     def on_reset(self, spec, seed: int) -> None:
         super().on_reset(spec, seed)
         self.touch[self.active.config.touch].reset(seed, spec.env_kwargs.get("embodiment"))

@@ -338,3 +338,16 @@ def test_degraded_predictions_change_the_plan_and_zero_noise_is_the_agent(traine
     assert not np.allclose(first_chunk(0.0), first_chunk(2.0))
     with pytest.raises(ValueError, match="must be >= 0"):
         TinyAFPAgent(checkpoint=trained / "model.pt", prediction_noise=-1.0)
+
+
+def test_a_transfer_to_another_lattice_is_refused_before_the_touch_models_meet_it(trained):
+    """The TactileVAE's latent map is sized by the marker lattice the world model was trained
+    on, so another sensor's fields are refused by name, not met by a shape error."""
+    agent = TinyAFPAgent(checkpoint=trained / "model.pt")
+    env = gym.make("VT-Probe-v0", obs_mode="rgb_tactile", image_size=96, sensor="tac3d")
+    env.reset(seed=0)
+    spec = episode_spec(env)
+    spec = dataclasses.replace(spec, extra={**spec.extra, "transfer": ("sensor",)})
+    env.close()
+    with pytest.raises(CheckpointMismatchError, match="tac3d's 20x20 marker lattice"):
+        agent.reset(spec, 0)

@@ -262,7 +262,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
         one lattice's markers), unless its agent declares ``reads_other_lattices``."""
         m = self.active
         trained = m.context.sensor
-        if not m.config.observation.tactile_keys or self.reads_other_lattices:
+        if not self.reads_tactile_fields(m) or self.reads_other_lattices:
             return
         if m.context.allows("sensor", sensor):
             return
@@ -279,6 +279,11 @@ class DiffusionPolicyAgent(ChunkedAgent):
             f"lattice (an agent whose tactile encoder can sets reads_other_lattices = True); its "
             f"vision-only counterpart, or a model trained on {sensor}, can run here"
         )
+
+    def reads_tactile_fields(self, model: LoadedPolicy) -> bool:
+        """Whether ``model`` reads the sensor's marker fields (its tactile observation keys; an
+        agent that encodes the fields itself says so by overriding this)."""
+        return bool(model.config.observation.tactile_keys)
 
     def plan(self, window: dict[str, np.ndarray]) -> np.ndarray:
         m = self.active
