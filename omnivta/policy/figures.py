@@ -57,6 +57,21 @@ def reflex_traces(agents: dict[str, object], family: str) -> dict[str, dict]:
     return out
 
 
+def _pyplot():
+    """pyplot on the headless backend (the figures are written, never shown)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(rows, key) -> np.ndarray:
+    """One traced attribute per step, NaN where the agent had not set it yet."""
+    return np.array([np.nan if r[key] is None else r[key] for r in rows], np.float64)
+
+
 def _contact_spans(ax, rows, dt):
     contact = np.array([r["contact"] for r in rows], bool)
     t = np.arange(len(rows)) * dt
@@ -64,22 +79,13 @@ def _contact_spans(ax, rows, dt):
 
 
 def plot_gating(traces: dict[str, dict], path: Path, dt: float = 1 / 60) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, axes = plt.subplots(len(traces), 1, figsize=(8, 1.8 * len(traces)), squeeze=False)
     for ax, (family, trace) in zip(axes[:, 0], traces.items(), strict=True):
         rows = trace["rows"]
         t = np.arange(len(rows)) * dt
         _contact_spans(ax, rows, dt)
-        p = np.array(
-            [np.nan if r[GATE_ATTRIBUTES[0]] is None else r[GATE_ATTRIBUTES[0]] for r in rows]
-        )
-        w = np.array(
-            [np.nan if r[GATE_ATTRIBUTES[1]] is None else r[GATE_ATTRIBUTES[1]] for r in rows]
-        )
+        p, w = _series(rows, GATE_ATTRIBUTES[0]), _series(rows, GATE_ATTRIBUTES[1])
         ax.plot(t, p, color="purple", label="contact probability")
         ax.plot(t, 1 - w, color="tab:blue", label="visual weight")
         ax.plot(t, w, color="tab:red", label="tactile weight")
@@ -94,11 +100,7 @@ def plot_gating(traces: dict[str, dict], path: Path, dt: float = 1 / 60) -> None
 
 
 def plot_reflex(traces: dict[str, dict], family: str, path: Path, dt: float = 1 / 60) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, (load_ax, res_ax) = plt.subplots(2, 1, figsize=(8, 4), sharex=True)
     for (name, trace), color in zip(traces.items(), ("tab:red", "tab:gray"), strict=False):
         rows = trace["rows"]

@@ -85,11 +85,8 @@ class TouchModels:
         if not 1 <= config.prediction_steps <= 6:
             raise ValueError(f"prediction_steps={config.prediction_steps}: 1..6 latent steps")
         self.config = config
-        names = {
-            "tactile_vae": "tactile_vae",
-            "visual_ae": "visual_ae",
-            "predictor": config.predictor,
-        }
+        names = {"tactile_vae": "tactile_vae", "visual_ae": "visual_ae"}
+        names["predictor"] = config.predictor
         self.vae = load_component("tactile_vae")
         self.visual = load_component("visual_ae")
         self.predictor = load_component(config.predictor)
