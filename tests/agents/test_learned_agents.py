@@ -82,7 +82,8 @@ def test_committed_checkpoints_load_and_match_the_standard_recipe(name, path):
     assert ctx.image_size == (settings["image_size"],) * 2
     assert model.checkpoint.storage_dtype == "float16"
     expected = cls.policy_config
-    saved = model.checkpoint.configs["policy"]["observation"]
+    saved = model.checkpoint.configs["policy"]
+    saved = saved.get("policy", saved)["observation"]  # a policy wrapping the core's, or the core's
     legacy = {k: v for k, v in LEGACY_OBSERVATION.items() if k not in saved}
     if legacy:  # trained before these fields existed: it runs as it was trained
         assert model.normalizer.clip == legacy.get("clip_observations", False)

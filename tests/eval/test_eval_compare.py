@@ -110,3 +110,15 @@ def test_cli_names_the_missing_results(capsys):
     assert main(["leaderboard", "compare", "expert", "nobody", "--protocol", "ci"]) == 2
     err = capsys.readouterr().err
     assert "nobody" in err and "vtbench evaluate --agent nobody --protocol ci" in err
+
+
+def test_an_agent_name_that_is_also_a_folder_resolves_to_its_committed_results(
+    tmp_path, monkeypatch
+):
+    from vtbench.eval.compare import resolve_results
+
+    (tmp_path / "expert").mkdir()  # e.g. the repository's omnivta/ beside the working directory
+    monkeypatch.chdir(tmp_path)
+    assert resolve_results("expert", "ci").name == "expert-ci.json"
+    (tmp_path / "expert" / "results.json").write_text("{}")  # a run directory wins
+    assert resolve_results("expert", "ci").resolve() == tmp_path / "expert"

@@ -229,8 +229,8 @@ def resolve_results(ref: str, protocol: str, directory: str | Path | None = None
     from vtbench.eval.leaderboard import RESULTS_SUBDIR, default_dir
 
     path = Path(ref)
-    if path.exists():
-        return path
+    if path.is_file() or (path / "results.json").is_file():
+        return path  # a folder without results (e.g. the repo's omnivta/) is not a run directory
     committed = Path(directory or default_dir()) / RESULTS_SUBDIR / f"{ref}-{protocol}.json"
     if committed.exists():
         return committed
