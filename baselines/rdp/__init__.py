@@ -28,7 +28,7 @@ from vtbench.baselines.rdp.modeling import RDPPolicy
 
 from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
 from vtbench.learning.config import with_overrides
-from vtbench.learning.policy import window_to_batch
+from vtbench.learning.policy import planning_width, window_to_batch
 from vtbench.learning.trainer import TrainConfig, collate
 
 LATENT_RANGE_WINDOWS = 4096  # training chunks whose codes set the latent range
@@ -56,6 +56,7 @@ class RDPAgent(DiffusionPolicyAgent):
             )
         batch = window_to_batch(window, m.config.observation, m.normalizer, m.state_columns)
         gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
+        self._plan_width = planning_width(window, m.config.observation)  # the chunk's base
         return m.policy.plan_latents(batch, gen, self.inference_steps)[0]
 
     def schedule(self, plan: torch.Tensor) -> torch.Tensor:
@@ -76,7 +77,8 @@ class RDPAgent(DiffusionPolicyAgent):
             touch = m.policy.touch(fields)[:, 0]
             code = self._slow[min(j // per_code, len(self._slow) - 1)][None]
             action, self._hidden = m.policy.tokenizer.decode_step(code, touch, self._hidden)
-        return m.normalizer.unnormalize_action(action[0].numpy()).astype(np.float64)
+        action = m.normalizer.unnormalize_action(action[0].numpy(), self._plan_width)
+        return action.astype(np.float64)
 
     # -- training --------------------------------------------------------------------------------
     @classmethod

@@ -49,9 +49,10 @@ from vtbench.omnivta.policy.touch import (
 from vtbench.agents.checkpoint import CheckpointError, CheckpointMismatchError
 from vtbench.agents.runtime import ObservationHistory
 from vtbench.data.tactile_clips import PAD_KEYS
+from vtbench.data.torch_dataset import GRIPPER_WIDTH_KEY
 from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
 from vtbench.learning.config import with_overrides
-from vtbench.learning.policy import window_to_batch
+from vtbench.learning.policy import planning_width, window_to_batch
 
 TOUCH_CHECKPOINTS = "touch_checkpoints"  # the checkpoint's extra entry: the touch models' sha256
 
@@ -132,7 +133,8 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
         encoder = m.policy.encoder
         self.last_contact_probability = float(torch.sigmoid(encoder.last_contact_logit[0]))
         self.last_tactile_weight = float(encoder.last_tactile_weight[0].mean())
-        return m.normalizer.unnormalize_action(chunk).astype(np.float64)
+        width = planning_width(window, m.config.observation)
+        return m.normalizer.unnormalize_action(chunk, width).astype(np.float64)
 
     @classmethod
     def prepare_training(cls, family, data, steps=None, seed=None, overrides=None) -> TrainingRun:
@@ -270,7 +272,8 @@ def slow_actions(windows: AFPWindows, policy: AFPPolicy, inference_steps: int | 
                 seed = int(windows.episodes[i].attrs["seed"])
                 gen = torch.Generator().manual_seed(seed * 10_007 + anchor // period)
                 chunk = policy.sample(batch, gen, inference_steps)[0].numpy()
-                chunk = windows.normalizer.unnormalize_action(chunk).astype(np.float64)
+                width = batch[GRIPPER_WIDTH_KEY].numpy()[0]
+                chunk = windows.normalizer.unnormalize_action(chunk, width).astype(np.float64)
                 chunks[(i, anchor)] = interpolate_chunk(chunk, 15.0, windows.control_hz, period)
             out.append(chunks[(i, anchor)][t - anchor])
         policy.train()

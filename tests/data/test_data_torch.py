@@ -95,8 +95,10 @@ def hdf5_window(ds, idx):
         out[ds.proprio_key] = p if ds.normalizer is None else ds.normalizer.minmax("proprio", p)
         uniq, inverse = np.unique(np.minimum(asteps, n - 1), return_inverse=True)
         a = f["streams"]["action"]["data"][uniq][inverse]
-        out["action"] = a if ds.normalizer is None else ds.normalizer.minmax("action", a)
+        width = at(ds.proprio_key, np.array([t]))[0, T.GRIPPER_PROPRIO]
+        out["action"] = a if ds.normalizer is None else ds.normalizer.normalize_action(a, width)
         out["action_is_pad"] = asteps > n - 1
+        out[T.GRIPPER_WIDTH_KEY] = np.array(width, np.float32)
         for name in ("out_of_band", "recovery"):
             if name in f.get("labels", {}):
                 out[name] = f["labels"][name][()][tsteps].astype(np.bool_)
@@ -197,3 +199,49 @@ def test_a_view_without_images_gives_the_same_windows_without_camera_frames(prob
     assert "rgb_wrist" in full and "rgb_wrist" not in light and ds.visual_keys == ("rgb_wrist",)
     assert set(full) - set(light) == {"rgb_wrist"}
     assert all(torch.equal(full[k], light[k]) for k in light)
+
+
+def test_relative_gripper_commands_are_offsets_from_the_measured_width(probe_dataset):
+    """With ``relative_gripper`` the chunk's width commands are learned relative to the finger
+    width measured at the anchor, mapped with the offsets' own range (every chunk's offsets lie
+    in it), and un-normalising with that width gives the recorded commands back."""
+    ds = T.WindowDataset(probe_dataset, split=None, relative_gripper=True)
+    absolute = T.WindowDataset(probe_dataset, split=None)
+    lo, hi = (ds.stats[T.GRIPPER_OFFSET][k][0] for k in ("min", "max"))
+    g = T.GRIPPER_ACTION
+    a_lo, a_hi = ds.stats["action"]["min"][g], ds.stats["action"]["max"][g]
+    for idx in range(0, len(ds), 7):
+        sample, plain = ds[idx], absolute[idx]
+        width = float(sample[T.GRIPPER_WIDTH_KEY])
+        raw = absolute.normalizer.unnormalize_action(plain["action"].numpy())
+        offset = raw[:, g] - (2.0 * width - 1.0)
+        assert np.all((offset >= lo - 1e-6) & (offset <= hi + 1e-6))
+        expected = 2.0 * (offset - lo) / (hi - lo) - 1.0 if hi > lo else 0.0 * offset
+        np.testing.assert_allclose(sample["action"][:, g].numpy(), expected, atol=1e-5)
+        np.testing.assert_allclose(sample["action"][:, :g], plain["action"][:, :g])
+        back = ds.normalizer.unnormalize_action(sample["action"].numpy(), width)
+        np.testing.assert_allclose(back, raw, atol=1e-5)
+    assert hi - lo <= a_hi - a_lo + 2.0  # an offset spans at most the command range plus the width's
+    with pytest.raises(ValueError, match="relative to the measured finger width"):
+        ds.normalizer.unnormalize_action(ds[0]["action"].numpy())
+
+
+def test_gripper_offsets_cover_every_horizon_up_to_the_longest_chunk():
+    actions = np.zeros((200, 7))
+    actions[:, T.GRIPPER_ACTION] = np.linspace(-1.0, 1.0, 200)
+    proprio = np.zeros((201, 10))
+    proprio[:, T.GRIPPER_PROPRIO] = 0.5  # width 0.5: base 0 in action units
+    off = T.gripper_offsets(actions, proprio)
+    assert off.min() == pytest.approx(-1.0) and off.max() == pytest.approx(1.0)
+    proprio[:, T.GRIPPER_PROPRIO] = np.linspace(0.0, 1.0, 201)
+    off = T.gripper_offsets(actions, proprio)
+    base = 2.0 * proprio[:200, T.GRIPPER_PROPRIO] - 1.0
+    cmd = actions[:, T.GRIPPER_ACTION]
+    pairs = [
+        cmd[t + d] - base[t]
+        for t in range(200)
+        for d in range(T.GRIPPER_OFFSET_HORIZON + 1)
+        if t + d < 200
+    ]
+    assert len(off) == len(pairs)
+    assert off.min() == pytest.approx(min(pairs)) and off.max() == pytest.approx(max(pairs))

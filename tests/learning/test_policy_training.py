@@ -366,3 +366,41 @@ def test_a_tactile_bottleneck_narrows_the_window_and_still_carries_touch():
     pressed = {**batch, "tactile_left": batch["tactile_left"] + 3.0}
     a = thin.sample(batch, torch.Generator().manual_seed(1))
     assert not torch.equal(a, thin.sample(pressed, torch.Generator().manual_seed(1)))
+
+
+def test_a_relative_gripper_model_adds_its_offset_to_the_width_measured_at_the_plan(
+    probe_dataset, tmp_path, monkeypatch
+):
+    """The same sampled chunk gives width commands that move with the measured finger width
+    (by exactly twice the width change, in action units) when the model learned relative
+    commands, and commands that do not when it learned absolute ones."""
+    out = tmp_path / "relative"
+    train(probe_dataset, out, overrides={"policy.observation.relative_gripper": True})
+    relative = TinyAgent(checkpoint=out / "model.pt")
+    assert relative.active is None and relative.models["probe"].normalizer.relative_gripper
+    env = make_env()
+    commands = {}
+    for name, agent in (("relative", relative), ("absolute", None)):
+        agent = agent or TinyAgent(checkpoint=trained_absolute(probe_dataset, tmp_path))
+        obs, _ = env.reset(seed=0)
+        agent.reset(episode_spec(env), 0)
+        m = agent.active
+        monkeypatch.setattr(m.policy, "sample", lambda *a, **k: torch.zeros(1, 6, 7))
+        history = ObservationHistory(visual_stride=4)
+        history.push({k: obs[k] for k in m.config.observation.keys})
+        window = history.window()
+        plans = []
+        for width in (0.3, 0.5):
+            window["proprio"] = window["proprio"].copy()
+            window["proprio"][-1, 9] = width
+            plans.append(agent.plan(window)[:, 6])
+        commands[name] = plans[1] - plans[0]
+    np.testing.assert_allclose(commands["relative"], 0.4, atol=1e-5)
+    np.testing.assert_allclose(commands["absolute"], 0.0, atol=1e-6)
+    env.close()
+
+
+def trained_absolute(data, tmp_path):
+    out = tmp_path / "absolute"
+    train(data, out)
+    return out / "model.pt"

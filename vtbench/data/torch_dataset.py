@@ -31,7 +31,10 @@ Before the episode start the earliest sample is repeated (the runtime's padding)
 
 Normalisation (``normalize=True``): actions and proprioception are mapped from their per-dimension
 [min, max] to [-1, 1] (a constant dimension maps to 0; linearly, unclipped, beyond the range),
-tactile fields are standardised with per-channel (x, y, z) mean / std. The statistics are computed once over the *train* split and saved
+tactile fields are standardised with per-channel (x, y, z) mean / std. With
+``relative_gripper=True`` the chunk's gripper commands are first taken relative to the finger width
+measured at the anchor step (``gripper_width`` in the sample), and mapped with the range of that
+offset (see :class:`Normalizer`). The statistics are computed once over the *train* split and saved
 beside the data as ``norm_stats.json`` with a fingerprint of the episode files they came from;
 later datasets (any split) load that file instead of recomputing, and recompute only if the
 dataset's train files changed. ``stats_path`` points at another file (e.g. a training set's stats
@@ -64,6 +67,13 @@ FORCE_KEY = "force"  # the sample key of a force stream at the chunk's steps (fo
 # Per-step streams some sets record and whose min/max the statistics keep when they do.
 OPTIONAL_MINMAX_STREAMS = ("privileged", "wrench")
 AT_ACTIONS = "_at_actions"  # suffix of a tactile key's fields at the chunk's action steps
+GRIPPER_ACTION = 6  # the action's gripper width command, in [-1, 1] (2 x width - 1)
+GRIPPER_PROPRIO = 7 + 2  # proprio's measured finger width, in [0, 1] (after position and 2 axes)
+GRIPPER_OFFSET = "gripper_offset"  # statistics key of the width command relative to the width
+# Horizons (control steps) over which the gripper offset's range is taken: the longest chunk of
+# any agent (20 actions at 15 Hz, 80 steps), so that one statistic serves every chunk length.
+GRIPPER_OFFSET_HORIZON = 80
+GRIPPER_WIDTH_KEY = "gripper_width"  # the sample key of the measured width at the anchor step
 
 
 def split_of(relpath: str, test_fraction: float) -> str:
@@ -118,6 +128,17 @@ def compute_stats(
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
                 hi[key] = np.maximum(hi[key], x.max(0)) if key in hi else x.max(0)
+            offsets = gripper_offsets(
+                ef.file["streams"]["action"]["data"][()],
+                ef.file["streams"][proprio_key]["data"][()],
+            )
+            lo_o, hi_o = offsets.min(keepdims=True), offsets.max(keepdims=True)
+            lo[GRIPPER_OFFSET] = (
+                np.minimum(lo[GRIPPER_OFFSET], lo_o) if GRIPPER_OFFSET in lo else lo_o
+            )
+            hi[GRIPPER_OFFSET] = (
+                np.maximum(hi[GRIPPER_OFFSET], hi_o) if GRIPPER_OFFSET in hi else hi_o
+            )
             keys = tactile_keys
             if keys is None:
                 keys = [k for k in ef.file["streams"] if k.startswith("tactile")]
@@ -131,6 +152,7 @@ def compute_stats(
     stats: dict[str, Any] = {
         "action": {"min": lo["action"].tolist(), "max": hi["action"].tolist()},
         "proprio": {"min": lo[proprio_key].tolist(), "max": hi[proprio_key].tolist()},
+        GRIPPER_OFFSET: {"min": lo[GRIPPER_OFFSET].tolist(), "max": hi[GRIPPER_OFFSET].tolist()},
     }
     for key in OPTIONAL_MINMAX_STREAMS:
         if key in lo:
@@ -140,6 +162,18 @@ def compute_stats(
         var = np.maximum(sqs[key] / counts[key] - mean * mean, 0.0)
         stats[key] = {"mean": mean.tolist(), "std": np.sqrt(var).tolist(), "count": counts[key]}
     return stats
+
+
+def gripper_offsets(actions: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+    """Every gripper command of an episode relative to the width measured ``d`` steps before it,
+    for ``d`` in 0..``GRIPPER_OFFSET_HORIZON`` (action units: command - (2 x width - 1)).
+
+    ``actions`` (n, 7) and ``proprio`` (n + 1, 10): action t is taken after proprio t."""
+    cmd = np.asarray(actions, np.float64)[:, GRIPPER_ACTION]
+    width = 2.0 * np.asarray(proprio, np.float64)[: len(cmd), GRIPPER_PROPRIO] - 1.0
+    n = len(cmd)
+    out = [cmd[d:] - width[: n - d] for d in range(min(GRIPPER_OFFSET_HORIZON, n - 1) + 1)]
+    return np.concatenate(out)
 
 
 def load_or_compute_stats(
@@ -195,13 +229,35 @@ class Normalizer:
     ``clip_observations``: clip min-max inputs to the training range, as the learning core did
     before observations were mapped linearly; only models trained that way ask for it, so that
     their committed rows reproduce.
+
+    ``relative_gripper``: the gripper command of an action is learned as its offset from the
+    finger width measured when the chunk was planned, mapped with the offset's own range
+    (``gripper_offset`` statistics). Why: the finger servo's force is proportional to that
+    offset, so the grip a task needs is a few hundredths of the width range (holding a 6 g
+    object turning in the hand: a squeeze of 0.02 in action units against a width range of
+    0.4); an absolute command puts that within the policy's error. Models trained before it
+    read absolute commands.
     """
 
-    def __init__(self, stats: dict[str, Any], clip_observations: bool = False):
+    def __init__(
+        self, stats: dict[str, Any], clip_observations: bool = False, relative_gripper=False
+    ):
         self.stats = stats
         self.clip = bool(clip_observations)
+        self.relative_gripper = bool(relative_gripper)
         keys = [k for k in ("action", "proprio", *OPTIONAL_MINMAX_STREAMS) if k in stats]
         self._mm = {key: MinMaxNormalizer.from_stats(stats[key]) for key in keys}
+        if self.relative_gripper:
+            if GRIPPER_OFFSET not in stats:
+                raise KeyError(
+                    f"no {GRIPPER_OFFSET!r} statistics for a relative gripper command (have "
+                    f"{sorted(stats)}); statistics written before it are recomputed when a "
+                    f"dataset with relative_gripper=True asks for them"
+                )
+            action = {k: list(v) for k, v in stats["action"].items()}
+            for k in ("min", "max"):
+                action[k][GRIPPER_ACTION] = stats[GRIPPER_OFFSET][k][0]
+            self._mm["action"] = MinMaxNormalizer.from_stats(action)
         self._selected: dict[tuple, MinMaxNormalizer] = {}
         self._ms = {
             k: (
@@ -238,8 +294,30 @@ class Normalizer:
         mean, std = self._ms[key]
         return ((x - mean) / std).astype(np.float32)
 
-    def unnormalize_action(self, y: np.ndarray) -> np.ndarray:
-        return self.unminmax("action", y)
+    def normalize_action(self, a: np.ndarray, width=None) -> np.ndarray:
+        """Actions (..., 7) in env units -> the policy's space; ``width``: the measured finger
+        width (proprio, [0, 1]) the gripper offset is taken from, broadcastable to
+        ``a[..., 6]``; needed with ``relative_gripper``."""
+        a = np.array(a, np.float32)
+        if self.relative_gripper:
+            a[..., GRIPPER_ACTION] -= self._gripper_base(width)
+        return self.minmax("action", a)
+
+    def unnormalize_action(self, y: np.ndarray, width=None) -> np.ndarray:
+        """The inverse of :meth:`normalize_action` (env units)."""
+        a = self.unminmax("action", y)
+        if self.relative_gripper:
+            a[..., GRIPPER_ACTION] += self._gripper_base(width)
+        return a
+
+    @staticmethod
+    def _gripper_base(width) -> np.ndarray:
+        if width is None:
+            raise ValueError(
+                "this model's gripper command is relative to the measured finger width: pass "
+                "the width (proprio[..., 9]) at the planning step"
+            )
+        return 2.0 * np.asarray(width, np.float32) - 1.0
 
 
 class WindowDataset(Dataset):
@@ -289,8 +367,10 @@ class WindowDataset(Dataset):
         force_key: str | None = None,
         point_cloud=None,
         point_cloud_key: str = "point_cloud",
+        relative_gripper: bool = False,
     ):
         self.root = Path(root)
+        self.relative_gripper = bool(relative_gripper)
         self.action_key = action_key
         self.force_key = force_key
         # A vtbench.sim.pointcloud.PointCloudConfig: clouds of the wrist depth frames.
@@ -368,9 +448,10 @@ class WindowDataset(Dataset):
                 minmax_keys=(
                     *(("privileged",) if self.state_columns is not None else ()),
                     *((force_key,) if force_key is not None else ()),
+                    *((GRIPPER_OFFSET,) if self.relative_gripper else ()),
                 ),
             )
-            self.normalizer = Normalizer(self.stats)
+            self.normalizer = Normalizer(self.stats, relative_gripper=self.relative_gripper)
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -446,9 +527,11 @@ class WindowDataset(Dataset):
         asteps = self.steps("action", t, n)
         pad = asteps > n - 1
         a = ep.streams[self.action_key].data[np.minimum(asteps, n - 1)]
+        width = ep.streams[self.proprio_key].at(np.array([t]))[0, GRIPPER_PROPRIO]
         if self.normalizer is not None:
-            a = self.normalizer.minmax("action", a)
+            a = self.normalizer.normalize_action(a, width)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))
+        out[GRIPPER_WIDTH_KEY] = torch.tensor(float(width))
         out["action_is_pad"] = torch.from_numpy(pad)
         if self.force_key is not None:
             # The force each action of the chunk leads to: the stream's sample after it.

@@ -47,6 +47,7 @@ from vtbench.learning.policy import (
     DiffusionPolicy,
     DiffusionPolicyConfig,
     ObservationShapes,
+    planning_width,
     window_to_batch,
 )
 from vtbench.learning.trainer import MODEL_NAME, TrainConfig, Trainer
@@ -69,9 +70,12 @@ class LoadedPolicy:
         configs = self.checkpoint.configs
         try:
             policy = copy.deepcopy(configs["policy"])
-            if "observation" in policy:
-                # Checkpoints written before observations were mapped linearly clipped them.
-                policy["observation"].setdefault("clip_observations", True)
+            obs = policy.get("observation", policy.get("policy", {}).get("observation"))
+            if obs is not None:
+                # Checkpoints written before observations were mapped linearly clipped them,
+                # and those written before relative gripper commands read absolute ones.
+                obs.setdefault("clip_observations", "observation" in policy)
+                obs.setdefault("relative_gripper", False)
             self.config = config_from_dict(policy_class.config_class, policy)
             self.shapes = config_from_dict(ObservationShapes, configs["shapes"])
         except (KeyError, TypeError, ValueError) as exc:
@@ -81,8 +85,9 @@ class LoadedPolicy:
         self.policy = policy_class(self.config, self.shapes)
         self.policy.load_state_dict(self.checkpoint.state_dict)
         self.policy.eval().requires_grad_(False)
+        obs = self.config.observation
         self.normalizer = Normalizer(
-            self.checkpoint.normalizer, self.config.observation.clip_observations
+            self.checkpoint.normalizer, obs.clip_observations, obs.relative_gripper
         )
         self.state_columns = self.shapes.object_state_columns
         if self.config.observation.object_state:
@@ -290,7 +295,8 @@ class DiffusionPolicyAgent(ChunkedAgent):
         batch = window_to_batch(window, m.config.observation, m.normalizer, m.state_columns)
         gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
         chunk = m.policy.sample(batch, gen, self.inference_steps)[0].numpy()
-        return m.normalizer.unnormalize_action(chunk).astype(np.float64)
+        width = planning_width(window, m.config.observation)
+        return m.normalizer.unnormalize_action(chunk, width).astype(np.float64)
 
     # -- training --------------------------------------------------------------------------------
     @classmethod

@@ -30,6 +30,7 @@ from vtbench.learning.policy import (
     DiffusionPolicyConfig,
     ObservationConfig,
     ObservationShapes,
+    planning_width,
     window_to_batch,
 )
 from vtbench.sim.camera import rotation_from_columns
@@ -129,7 +130,8 @@ class ActionForceAgent(DiffusionPolicyAgent):
         gen = torch.Generator().manual_seed(int(self.seed) * 10_007 + self.plans)
         actions, forces = m.policy.sample_with_force(batch, gen, self.inference_steps)
         force = m.normalizer.unminmax(cfg.force_key, forces[0].numpy(), cfg.force_columns)
-        action = m.normalizer.unnormalize_action(actions[0].numpy())
+        width = planning_width(window, cfg.observation)
+        action = m.normalizer.unnormalize_action(actions[0].numpy(), width)
         return np.concatenate([action, force], axis=1).astype(np.float64)
 
     def schedule(self, plan: np.ndarray) -> np.ndarray:

@@ -91,6 +91,10 @@ class ObservationConfig:
     # A point cloud of the wrist depth camera per visual frame, (frames, N, 3) in the TCP frame,
     # encoded by a PointNet ("point_cloud"; vtbench.sim.pointcloud builds it); "" for none.
     point_cloud_key: str = ""
+    # Learn the gripper command as its offset from the finger width measured at the plan
+    # (vtbench.data.torch_dataset.Normalizer says why); checkpoints that predate this field
+    # load with False.
+    relative_gripper: bool = False
 
     @property
     def reads_object_state(self) -> bool:
@@ -315,6 +319,7 @@ class DiffusionPolicy(nn.Module):
             action_key=action_key,
             point_cloud=config.cloud if obs.point_cloud_key else None,
             point_cloud_key=obs.point_cloud_key or "point_cloud",
+            relative_gripper=obs.relative_gripper,
         )
 
     @torch.no_grad()
@@ -329,6 +334,14 @@ class DiffusionPolicy(nn.Module):
         b = cond.shape[0]
         shape = (b, self.config.chunk, self.config.action_dim)
         return ddim_sample(self.unet, self.schedule, shape, cond, steps, generator)
+
+
+def planning_width(window: dict[str, np.ndarray], obs: ObservationConfig) -> float:
+    """The finger width measured at the plan (the newest proprio sample of a runtime window):
+    what a relative gripper command is added to (``Normalizer.unnormalize_action``)."""
+    from vtbench.data.torch_dataset import GRIPPER_PROPRIO
+
+    return float(np.asarray(window[obs.proprio_key])[-1, GRIPPER_PROPRIO])
 
 
 def window_to_batch(

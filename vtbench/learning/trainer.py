@@ -48,6 +48,7 @@ from vtbench.agents.checkpoint import (
     save_checkpoint,
     save_model_checkpoint,
 )
+from vtbench.data.torch_dataset import GRIPPER_WIDTH_KEY
 from vtbench.learning.config import EMAConfig, OptimConfig, config_to_dict
 from vtbench.learning.ema import EMA
 from vtbench.learning.optim import build_optimizer, build_scheduler
@@ -413,8 +414,9 @@ def held_out_rmse(policy, dataset, indices, seed: int, steps: int | None = None)
         batch = collate(dataset, indices[start : start + 64])
         gen = torch.Generator().manual_seed(int(seed) + start)
         pred = policy.sample(batch, gen, steps)
-        pred_raw = norm.unnormalize_action(pred[:, 0].numpy())
-        true_raw = norm.unnormalize_action(batch["action"][:, 0].numpy())
+        width = batch[GRIPPER_WIDTH_KEY].numpy()
+        pred_raw = norm.unnormalize_action(pred[:, 0].numpy(), width)
+        true_raw = norm.unnormalize_action(batch["action"][:, 0].numpy(), width)
         errors.append(pred_raw - true_raw)
     err = np.concatenate(errors)
     return np.sqrt((err**2).mean(0))
