@@ -361,6 +361,16 @@ def test_dart_collection_executes_noisy_actions_and_records_the_expert_label(tmp
         WindowDataset(tmp_path / "a", None, tactile_keys=(), action_key="no_such_label")
     with pytest.raises(ValueError, match="dart_noise"):
         C.collect(C.CollectConfig(out=str(tmp_path / "c"), dart_noise=-1.0, **kw))
+    # Gripper noise: the executed width command differs from the label, the rest as labelled.
+    C.collect(C.CollectConfig(out=str(tmp_path / "g"), dart_gripper_noise=0.05, **kw))
+    (path,) = store.episode_files(tmp_path / "g")
+    ep = episode_file.load_episode(path, state=False)
+    executed, label = ep.streams["action"].data, ep.streams["expert_action"].data
+    assert np.abs(executed[:, 6] - label[:, 6]).mean() > 0.01
+    np.testing.assert_array_equal(executed[:, :6], label[:, :6])
+    assert ep.attrs["expert"]["dart_gripper_noise"] == 0.05
+    (report,) = replay_dataset(tmp_path / "g", check=True, progress=False)
+    assert report.passed and report.streams["expert_action"].equal
 
 
 def test_a_set_collected_with_the_wrench_records_it_every_step_and_replays_it(tmp_path):

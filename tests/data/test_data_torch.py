@@ -221,7 +221,8 @@ def test_relative_gripper_commands_are_offsets_from_the_measured_width(probe_dat
         np.testing.assert_allclose(sample["action"][:, :g], plain["action"][:, :g])
         back = ds.normalizer.unnormalize_action(sample["action"].numpy(), width)
         np.testing.assert_allclose(back, raw, atol=1e-5)
-    assert hi - lo <= a_hi - a_lo + 2.0  # an offset spans at most the command range plus the width's
+    # an offset spans at most the command range plus the width's
+    assert hi - lo <= a_hi - a_lo + 2.0
     with pytest.raises(ValueError, match="relative to the measured finger width"):
         ds.normalizer.unnormalize_action(ds[0]["action"].numpy())
 

@@ -51,6 +51,13 @@ def add_commands(sub) -> None:
         "record its own action as the expert_action label",
     )
     c.add_argument(
+        "--dart-gripper-noise",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="DART: add N(0, S) noise to the executed gripper command as well",
+    )
+    c.add_argument(
         "--keep-failures",
         action="store_true",
         help="also store failed attempts under OUT/failures/",
@@ -176,6 +183,7 @@ def cmd_collect(args) -> int:
         embodiment=args.embodiment,
         recovery_fraction=args.recovery_fraction,
         dart_noise=args.dart_noise,
+        dart_gripper_noise=args.dart_gripper_noise,
         keep_failures=args.keep_failures,
         max_attempts=args.max_attempts,
         sensor=args.sensor,

@@ -44,7 +44,10 @@ added to its translation (normalised action units, clipped to [-1, 1]; drawn fro
 seed), so the recorded states wander off the expert's path, and the expert's own action at each
 of those states is recorded beside the executed one as the ``expert_action`` stream: the label a
 policy learns the correction from (``TrainConfig.action_key``). ``action`` stays the executed
-action, which replay feeds back bitwise.
+action, which replay feeds back bitwise. ``--dart-gripper-noise S`` adds noise of std S to the
+executed gripper command too (the same stream): a grip held a little too firm or too loose
+shows the states a grip-force task goes wrong in (an object that stops turning in the hand, a
+fruit that slides) with the expert's correction as their label.
 
 Interruption: SIGINT and SIGTERM (turned into ``KeyboardInterrupt`` while :func:`collect` runs in the
 main thread) stop the workers, remove the temporary file of the episode being written, keep every
@@ -155,6 +158,7 @@ class CollectConfig:
     progress: bool = True
     label: bool = True
     dart_noise: float = 0.0  # std of the noise added to the executed translation (DART)
+    dart_gripper_noise: float = 0.0  # ... and to the executed gripper command
     limit: int | None = None  # at most this many slots now (a partial run, finish by resuming)
 
     def to_dict(self) -> dict[str, Any]:
@@ -314,11 +318,16 @@ DART_SEED = 0xDA27  # the noise stream of a DART episode: default_rng([seed, DAR
 
 
 def run_expert_episode(
-    env, seed: int, perturbations: list[dict], attrs: dict[str, Any], dart_noise: float = 0.0
+    env,
+    seed: int,
+    perturbations: list[dict],
+    attrs: dict[str, Any],
+    dart_noise: float = 0.0,
+    dart_gripper_noise: float = 0.0,
 ):
     """Runs the task's scripted expert for one episode and returns the recorded Episode; with
-    ``dart_noise`` the executed translation is perturbed and the expert's action recorded as
-    ``expert_action`` (see the module docstring)."""
+    ``dart_noise`` (``dart_gripper_noise``) the executed translation (gripper command) is
+    perturbed and the expert's action recorded as ``expert_action`` (module docstring)."""
     from vtbench.agents.protocol import episode_spec
 
     rec = recorder.EpisodeRecorder(env, attrs)
@@ -326,13 +335,17 @@ def run_expert_episode(
     expert = env.unwrapped.task.expert()
     expert.reset(episode_spec(env), int(seed))
     rec.reset(obs, info)
-    rng = np.random.default_rng([int(seed), DART_SEED]) if dart_noise > 0 else None
+    dart = dart_noise > 0 or dart_gripper_noise > 0
+    rng = np.random.default_rng([int(seed), DART_SEED]) if dart else None
     while True:
         label = np.asarray(expert.act(obs), dtype=np.float32)
         action = label
         if rng is not None:
             noisy = label.astype(np.float64)
-            noisy[:3] += rng.normal(0.0, dart_noise, 3)
+            if dart_noise > 0:
+                noisy[:3] += rng.normal(0.0, dart_noise, 3)
+            if dart_gripper_noise > 0:
+                noisy[6] += rng.normal(0.0, dart_gripper_noise)
             action = np.clip(noisy, -1.0, 1.0).astype(np.float32)
         # The exact float32 array given to the env is what is stored: replay feeds it back bitwise.
         obs, reward, terminated, truncated, info = env.step(action)
@@ -343,6 +356,7 @@ def run_expert_episode(
         "class": f"{type(expert).__module__}.{type(expert).__qualname__}",
         "seed": int(seed),
         **({"dart_noise": float(dart_noise)} if dart_noise > 0 else {}),
+        **({"dart_gripper_noise": float(dart_gripper_noise)} if dart_gripper_noise > 0 else {}),
     }
     return rec.finish({"expert": expert_info})
 
@@ -400,7 +414,9 @@ class _Worker:
                 },
             }
             attrs = recorder.base_attrs(env, **attrs)
-            episode = run_expert_episode(env, seed, perts, attrs, cfg.dart_noise)
+            episode = run_expert_episode(
+                env, seed, perts, attrs, cfg.dart_noise, cfg.dart_gripper_noise
+            )
             steps += episode.n_steps
             if episode.outcome["success"]:
                 path = episode_file.write_episode(self.root / slot.relpath, episode)
@@ -540,6 +556,7 @@ FIXED_SETTINGS = (
     "recovery_fraction",
     "env_kwargs",
     "dart_noise",
+    "dart_gripper_noise",
 )
 
 
@@ -570,8 +587,9 @@ def collect(cfg: CollectConfig) -> CollectSummary:
         raise ValueError(f"workers must be >= 1, got {cfg.workers}")
     if cfg.max_attempts < 1:
         raise ValueError(f"max_attempts must be >= 1, got {cfg.max_attempts}")
-    if not cfg.dart_noise >= 0:
-        raise ValueError(f"dart_noise is a standard deviation (>= 0), got {cfg.dart_noise}")
+    for name in ("dart_noise", "dart_gripper_noise"):
+        if not getattr(cfg, name) >= 0:
+            raise ValueError(f"{name} is a standard deviation (>= 0), got {getattr(cfg, name)}")
     objects = resolve_objects(task_cls, cfg.objects)
     cfg = dataclasses.replace(cfg, objects=objects)
     slots = plan_slots(task_cls, objects, cfg.episodes, cfg.embodiment, cfg.recovery_fraction)
