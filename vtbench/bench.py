@@ -370,6 +370,7 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
     from vtbench.agents.protocol import episode_spec
     from vtbench.agents.registry import make_agent
     from vtbench.core.registry import get_task
+    from vtbench.learning.agent import total_train_seconds
 
     agent = make_agent(name)
     rows = {}
@@ -399,7 +400,7 @@ def agent_costs(name: str, plans: int) -> dict[str, dict]:
         rows[family] = {
             "parameters": sum(p.numel() for p in model.policy.parameters()),
             "checkpoint_mb": ckpt.path.stat().st_size / 1e6,
-            "train_minutes": (ckpt.extra.get("train_seconds") or 0.0) / 60.0,
+            "train_minutes": (total_train_seconds(ckpt.extra) or 0.0) / 60.0,
             "train_steps": ckpt.extra.get("step"),
             "plan_ms": 1e3 * float(np.median(plan_times)),
             "control_step_ms": 1e3 * float(np.mean(act_times)),

@@ -26,7 +26,7 @@ from vtbench.baselines.rdp.configuration import (
 )
 from vtbench.baselines.rdp.modeling import RDPPolicy
 
-from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
+from vtbench.learning.agent import EARLIER_STAGES_SECONDS, DiffusionPolicyAgent, TrainingRun
 from vtbench.learning.config import with_overrides
 from vtbench.learning.policy import planning_width, window_to_batch
 from vtbench.learning.trainer import TrainConfig, collate
@@ -106,7 +106,11 @@ class RDPAgent(DiffusionPolicyAgent):
         )
         policy.fit_latent_range(chunks)
         policy.set_stage("policy")
-        extra = {"stage": "policy", "tokenizer_eval": tokenizer["eval"]}
+        extra = {
+            "stage": "policy",
+            "tokenizer_eval": tokenizer["eval"],
+            EARLIER_STAGES_SECONDS: tokenizer["train_seconds"],
+        }
         second = cls.trainer(run, policy, out, progress, extra=extra)
         return {**second.run(resume=resume), "tokenizer": tokenizer}
 

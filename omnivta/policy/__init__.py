@@ -50,7 +50,7 @@ from vtbench.agents.checkpoint import CheckpointError, CheckpointMismatchError
 from vtbench.agents.runtime import ObservationHistory
 from vtbench.data.tactile_clips import PAD_KEYS
 from vtbench.data.torch_dataset import GRIPPER_WIDTH_KEY
-from vtbench.learning.agent import DiffusionPolicyAgent, TrainingRun
+from vtbench.learning.agent import EARLIER_STAGES_SECONDS, DiffusionPolicyAgent, TrainingRun
 from vtbench.learning.config import with_overrides
 from vtbench.learning.policy import planning_width, window_to_batch
 
@@ -245,6 +245,7 @@ class OmniVTAAgent(OmniVTANoRLTCAgent):
         extra = {
             "stage": "reflex",
             "afp_eval": afp["eval"],
+            EARLIER_STAGES_SECONDS: afp["train_seconds"],
             "recovery_samples": samples[0].recovery_samples,
             "reflex_samples": len(samples[0]),
         }

@@ -16,7 +16,7 @@ from vtbench.baselines.rdp.modeling import (
 
 from tests.learning.test_policy_training import TINY
 from vtbench.data.torch_dataset import AT_ACTIONS, WindowDataset
-from vtbench.learning.agent import LoadedPolicy, tactile_fit_frames
+from vtbench.learning.agent import LoadedPolicy, tactile_fit_frames, total_train_seconds
 from vtbench.learning.config import MLPConfig, PCAConfig, UNetConfig
 from vtbench.learning.policy import DiffusionPolicyConfig, ObservationConfig, ObservationShapes
 from vtbench.learning.trainer import TrainConfig, collate
@@ -174,6 +174,8 @@ def test_rdp_trains_the_tokenizer_then_the_latent_policy_into_one_out(trained_rd
     tok = LoadedPolicy(out / "tokenizer" / "model.pt", RDPPolicy)
     final = LoadedPolicy(out / "model.pt", RDPPolicy)
     assert (tok.policy.stage, final.policy.stage) == ("tokenizer", "policy")
+    total = tok.checkpoint.extra["train_seconds"] + final.checkpoint.extra["train_seconds"]
+    assert total_train_seconds(final.checkpoint.extra) == pytest.approx(total, abs=0.11)
     # Stage 2 never trained the tokenizer: the policy's decoder is stage 1's EMA decoder (to the
     # float16 storage's precision; averaging a constant leaves rounding-level drift).
     for key, value in tok.policy.tokenizer.state_dict().items():

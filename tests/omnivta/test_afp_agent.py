@@ -245,6 +245,11 @@ def test_the_reflex_stage_trains_on_recovery_residuals_with_the_afp_frozen(train
     ckpt = load_model_checkpoint(out / "model.pt")
     assert ckpt.extra["stage"] == "reflex" and ckpt.extra["recovery_samples"] > 0
     afp = load_model_checkpoint(out / "afp" / "model.pt")
+    # The checkpoint's training time is both stages'.
+    from vtbench.learning.agent import total_train_seconds
+
+    total = ckpt.extra["train_seconds"] + afp.extra["train_seconds"]
+    assert total_train_seconds(ckpt.extra) == pytest.approx(total, abs=0.11)
     for key, value in afp.state_dict.items():  # the slow policy is the stage-1 EMA, unchanged
         if not key.startswith("reflex."):
             torch.testing.assert_close(ckpt.state_dict[key], value)

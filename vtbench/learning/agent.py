@@ -53,6 +53,17 @@ from vtbench.learning.policy import (
 from vtbench.learning.trainer import MODEL_NAME, TrainConfig, Trainer
 
 CHECKPOINT_SUFFIX = ".pt"
+# A checkpoint's extra entry: the seconds of the stages trained before the one that wrote it
+# (OmniVTA's AFP before its reflex, RDP's tokenizer before its policy).
+EARLIER_STAGES_SECONDS = "earlier_stages_seconds"
+
+
+def total_train_seconds(extra: dict) -> float | None:
+    """Training time of every stage that made a checkpoint (its ``extra``), or None."""
+    own = extra.get("train_seconds")
+    return None if own is None else float(own) + float(extra.get(EARLIER_STAGES_SECONDS, 0.0))
+
+
 TACTILE_INPUTS = ("observed", "mean")
 
 
@@ -236,7 +247,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
                 "recipe": ck.extra.get("recipe"),
                 "commit": ck.commit,
                 "steps": ck.extra.get("step"),
-                "train_seconds": ck.extra.get("train_seconds"),
+                "train_seconds": total_train_seconds(ck.extra),
             }
         return out
 
