@@ -225,3 +225,31 @@ def test_committed_ci_results_reproduce():
     """`vtbench leaderboard check` on the repository's committed results (CI runs it too)."""
     report = leaderboard.check()
     assert report.ok, report.text()
+
+
+def test_a_replacing_merge_swaps_the_families_the_run_evaluated(board, tmp_path):
+    """A family re-run after its expert or model changed replaces that family's episodes (a
+    plain merge refuses them: they differ) and keeps the others."""
+    overrides = {"max_episode_steps": 80}
+    d, _, _ = copy_board(board, tmp_path)
+    wl = build_work_list("ci", tasks="grasp", overrides=overrides)
+    assert evaluate(wl, "expert", out_dir=tmp_path / "grasp").complete
+    leaderboard.add_results(tmp_path / "grasp", d, merge=True)
+    rerun = build_work_list("ci", tasks="grasp", overrides={"max_episode_steps": 80})
+    assert evaluate(rerun, "expert", out_dir=tmp_path / "again").complete
+    doc = leaderboard.load_results(tmp_path / "again" / "results.json")
+    doc["records"][0]["steps"] += 1  # as if the grasp expert had changed
+    (tmp_path / "again" / "results.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="differs between the two runs"):
+        leaderboard.add_results(tmp_path / "again", d, merge=True)
+    merged = leaderboard.load_results(
+        leaderboard.add_results(tmp_path / "again", d, merge=True, replace=True)
+    )
+    grasp = [r for r in merged["records"] if r["task"] == "grasp"]
+    assert grasp[0]["steps"] == doc["records"][0]["steps"]
+    assert {r["task"] for r in merged["records"]} == {"grasp", "probe"}
+    assert [(p["tasks"], p["episodes"]) for p in merged["merged_from"]] == [
+        (["probe"], 3),
+        (["grasp"], len(grasp)),
+    ]
+    assert main(["leaderboard", "add", "--replace", str(tmp_path / "again")]) == 2

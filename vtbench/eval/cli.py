@@ -126,6 +126,12 @@ def add_commands(sub) -> None:
         action="store_true",
         help="add the run's episodes (other families, same checkpoints) to the committed file",
     )
+    a.add_argument(
+        "--replace",
+        action="store_true",
+        help="with --merge: the run's families replace the committed file's (a family re-run "
+        "after its model or its expert changed)",
+    )
     a.set_defaults(func=cmd_leaderboard_add)
     cmp = lb_sub.add_parser(
         "compare",
@@ -494,7 +500,9 @@ def cmd_leaderboard_add(args) -> int:
     if bad:
         return _error(bad)
     try:
-        dest = add_results(args.run, args.dir, merge=args.merge)
+        if args.replace and not args.merge:
+            return _error("--replace replaces families within a merge: give --merge too")
+        dest = add_results(args.run, args.dir, merge=args.merge, replace=args.replace)
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
     print(f"added {dest}")

@@ -172,13 +172,14 @@ def results_name(doc: dict[str, Any]) -> str:
 
 
 def add_results(
-    source: str | Path, directory: str | Path | None = None, merge: bool = False
+    source: str | Path, directory: str | Path | None = None, merge: bool = False, replace=False
 ) -> Path:
     """Copies a run's results.json into ``<dir>/results/<agent>-<protocol>.json``.
 
     ``merge``: add the run's episodes to the committed file of the same agent and protocol
     instead of replacing it (:func:`merge_results`), so that a learned agent's paper row can be
-    assembled family by family as its checkpoints are trained."""
+    assembled family by family as its checkpoints are trained; with ``replace`` the run's
+    families replace the committed ones."""
     src = Path(source)
     if src.is_dir():
         src = src / "results.json"
@@ -193,7 +194,7 @@ def add_results(
     if merge and dest.exists():
         from vtbench.eval.records import dumps
 
-        merged = merge_results(load_results(dest), doc)
+        merged = merge_results(load_results(dest), doc, replace=replace)
         dest.write_text(json.dumps(json.loads(dumps(merged)), indent=1, sort_keys=True))
     else:
         shutil.copyfile(src, dest)
@@ -210,7 +211,9 @@ def _part(doc: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
+def merge_results(
+    base: dict[str, Any], add: dict[str, Any], replace: bool = False
+) -> dict[str, Any]:
     """One results document from two runs of the same agent and protocol on other tasks.
 
     An episode is a function of its work item and the model of its family, so runs of the
@@ -221,6 +224,10 @@ def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
     episode in both must be the same episode. The merged file lists its parts (tasks, episodes,
     commit, checkpoint-folder hash) under ``merged_from``; its table is recomputed from the
     records over the union of the tasks.
+
+    ``replace``: the families ``add`` evaluated replace those of ``base`` (their episodes and
+    models), for a family re-run after its model, its expert or its env changed; the families
+    only ``base`` ran are kept as they are.
     """
     from vtbench.eval.runner import results_document
 
@@ -238,6 +245,24 @@ def merge_results(base: dict[str, Any], add: dict[str, Any]) -> dict[str, Any]:
             f"cannot merge runs with different overrides ({base['work_list']['overrides']} vs "
             f"{add['work_list']['overrides']})"
         )
+    if replace:
+        ran = set(add["work_list"]["tasks"])
+        kept = [r for r in base["records"] if r["task"] not in ran]
+        parts = []
+        for p in base.get("merged_from", [_part(base)]):
+            tasks = [t for t in p["tasks"] if t not in ran]
+            if tasks:  # the parts hold disjoint families: recount each one's episodes
+                n = sum(r["task"] in tasks for r in kept)
+                parts.append({**p, "tasks": tasks, "episodes": n})
+        base = {
+            **base,
+            "records": kept,
+            "work_list": {
+                **base["work_list"],
+                "tasks": [t for t in base["work_list"]["tasks"] if t not in ran],
+            },
+            "merged_from": parts,
+        }
     # A family's model matters where a run evaluated it: the merged file names, per family, the
     # checkpoint of the run that holds its episodes (one family re-trained and re-run joins the
     # others' committed episodes; a folder's other files may have changed in between).
