@@ -102,6 +102,7 @@ NOT_OBSERVABLE = (
     "clearance",
     "estimate_error",
     "start_width",
+    "turn_squeeze",
 )
 
 

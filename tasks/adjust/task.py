@@ -30,7 +30,8 @@ HOLD_STEPS = 15  # control steps (0.25 s) the rotated object must stay held and 
 REST_RATE_DEG_S = 20.0  # "at rest" relative to the gripper: slower than this
 DROP = held_tool.DropRule(steps=5)  # control steps with neither pad on the object: dropped
 PRIVILEGED = PrivilegedLayout.parse(
-    "angle rate com_in_hand(3) stand_below_tcp free_length half_width start_angle start_width"
+    "angle rate com_in_hand(3) stand_below_tcp free_length half_width start_angle start_width "
+    "turn_squeeze"
 )
 START_Z_M = 0.17  # TCP height at the start (m above the table)
 START_GRIP_MARGIN = 2.5  # start squeeze: this many times the grip at which the object turns
@@ -107,10 +108,12 @@ class AdjustTask(Task):
     e.g. when the held object is driven into the stand. Squeezing too hard is no failure by itself,
     but the object then never turns (no progress); too loose and it slides out (dropped).
 
-    **Privileged vector** (10, ``PRIVILEGED``): ``angle`` rotation (rad) and its ``rate``
+    **Privileged vector** (11, ``PRIVILEGED``): ``angle`` rotation (rad) and its ``rate``
     (rad/s), ``com_in_hand`` the object's centre of mass in the hand frame (3, m),
     ``stand_below_tcp`` the stand top minus the TCP height, ``free_length`` of the object beyond
-    the pads' centres, ``half_width``, ``start_angle`` (rad) and ``start_width`` command.
+    the pads' centres, ``half_width``, ``start_angle`` (rad), ``start_width`` command and
+    ``turn_squeeze``: the finger servo's position error (normalised width) whose force just lets
+    gravity turn the horizontal object (the torsional friction threshold, a physical parameter).
 
     **Perturbations.** The paper runs no P protocol for adjustment. The perturbation body is the
     object (``adjust/object``), so env perturbations (push, friction or mass scale) act on it; a
@@ -207,6 +210,7 @@ class AdjustTask(Task):
         gravity_moment = self.obj.mass_kg * 9.81 * self.grip_offset
         turn_force = gravity_moment / sum(self.handles.torsion_m)
         self.start_grip_n = float(np.clip(START_GRIP_MARGIN * turn_force, *START_GRIP_RANGE_N))
+        self.turn_squeeze = turn_force / g.finger_kp / (g.max_opening_m / 2)
 
     def bind(self, model, scene):
         self.body = model.body("adjust/object").id
@@ -361,6 +365,7 @@ class AdjustTask(Task):
             half_width=self.obj.width_m / 2,
             start_angle=self._start_angle,
             start_width=self.start_width,
+            turn_squeeze=self.turn_squeeze,
         )
 
     def expert(self):

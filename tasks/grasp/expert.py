@@ -1,18 +1,24 @@
-"""Scripted expert of VT-Grasp-v0: tactile force regulation between the slip and crush limits.
+"""Scripted expert of VT-Grasp-v0: a grip-force command between the slip and crush limits.
 
 Phases: ``approach`` (above the fruit, yaw turned so the fingers close across its short axis,
 fingers pre-opened to a little more than its width), ``descend`` (to the grasp height), ``close``
-(fast to near the fruit, then slowly until both pads feel it), ``squeeze`` (integral control of the
-finger width command on the grip force read from the tactile fields, toward a target between the
-slip limit m g / (2 mu) with a margin and the crush force), ``lift`` (force regulation continues; a
-slip seen in the privileged fruit height raises the target) and hold at the top. If both pads lose
-the fruit before it is lifted, or the fingers close past it without feeling it, the expert opens
-and starts over.
+and ``squeeze`` (the grip-force command below until both pads feel the fruit and the force read
+from the tactile fields has settled at the target, between the slip limit m g / (2 mu) with a
+margin and the crush force), ``lift`` (a slip seen in the privileged fruit height raises the
+target) and hold at the top. If both pads lose the fruit before it is lifted, or the fingers close
+past it without feeling it, the expert opens and starts over.
 
-Grip force from tactile: the summed normal marker displacement above the noise floor
-(``normal_load``) is close to linear in the pad's normal force; the expert calibrates mm per newton
-once per sensor model by loading the sensor's own elastomer model with a small round footprint, the
-way a real sensor is calibrated against a load cell.
+Grip-force command. The finger servo pushes with a force proportional to its position error, so
+the width command ``measured width - F / (kp x half the full opening)`` closes the fingers with
+force F and holds F once they touch: the command is a function of what a policy observes (the
+finger width in proprio, which fruit it is) and not of the expert's history. An earlier expert
+stepped the width down by a fixed amount per step until touch and then integrated the force
+error, so every label was the last command plus a small step.
+
+Grip force from tactile (contact, settling): the summed normal marker displacement above the
+noise floor (``normal_load``) is close to linear in the pad's normal force; the expert calibrates
+mm per newton once per sensor model by loading the sensor's own elastomer model with a small round
+footprint, the way a real sensor is calibrated against a load cell.
 """
 
 from __future__ import annotations
@@ -56,7 +62,7 @@ def _wrap_half_turn(angle: float) -> float:
 
 
 class GraspExpert(ScriptedExpert):
-    """Tactile grip-force regulation on fragile fruit (see the module docstring)."""
+    """Grip-force command on fragile fruit (see the module docstring)."""
 
     contact_n = 0.03  # per-pad force read as "touching"
     clearance_m = 0.004  # fingertips this far above the table at the grasp height
@@ -64,7 +70,8 @@ class GraspExpert(ScriptedExpert):
     crush_fraction = (0.27, 0.36)  # target grip force as a fraction of the crush force (seeded)
     slip_margin = 3.0  # ... and at least this many times the slip limit m g / (2 mu)
     max_fraction = 0.55  # never aim above this fraction of the crush force
-    gain = 0.012  # width command change per newton of force error per step
+    # Per-finger servo force per unit of normalised width error: kp x half the full opening.
+    newton_per_width = GripperConfig().finger_kp * GripperConfig().max_opening_m / 2
 
     def reset(self, spec, seed):
         super().reset(spec, seed)
@@ -127,20 +134,18 @@ class GraspExpert(ScriptedExpert):
             if np.linalg.norm(goal - pos) < 0.0025:
                 self.set_phase("close")
             return self.action(self._move(pos, goal, 0.003), self.width, rot)
+        # close / squeeze / lift / hold: the grip-force command (module docstring)
+        target = self._target_force(p)
+        width = float(obs["proprio"][9])
+        command = max(0.0, width - target / self.newton_per_width)
         if self.phase == "close":
             if touching.all():
                 self.set_phase("squeeze")
                 self.settled = 0
-            elif self.width > expected_w + 0.06:
-                self.width -= 0.01
-            elif self.width > expected_w - 0.12:
-                self.width -= 0.0015
-            else:  # closed past the fruit without feeling it: open and try again
+            elif width < expected_w - 0.12:  # closed past the fruit without feeling it
                 self._restart()
-            return self.action(np.zeros(3), self.width, noise=False)
-
-        # squeeze / lift / hold: regulate the grip force on the tactile reading
-        target = self._target_force(p)
+                return self.action(np.zeros(3), self.width, noise=False)
+            return self.action(np.zeros(3), command, noise=False)
         if not touching.any() and self.phase in ("squeeze", "lift"):
             self.lost = getattr(self, "lost", 0) + 1
             if self.lost > 6 and fruit[2] < 0.5 * self.lift_m:
@@ -149,14 +154,13 @@ class GraspExpert(ScriptedExpert):
         else:
             self.lost = 0
         error = target - float(forces.mean())
-        self.width = float(np.clip(self.width - np.clip(self.gain * error, -0.003, 0.003), 0, 1))
         if self.phase == "squeeze":
             self.settled = self.settled + 1 if abs(error) < 0.15 * target else 0
             if self.settled >= 8:
                 self.set_phase("lift")
                 self.lift_from = float(pos[2])
                 self.rel0 = float(fruit[2] - pos[2])
-            return self.action(np.zeros(3), self.width, noise=False)
+            return self.action(np.zeros(3), command, noise=False)
         if self.phase == "lift":
             # A slip of the fruit down the pads asks for more grip.
             if self.rel0 - float(fruit[2] - pos[2]) > 0.002 and self.boost < 1.5:
@@ -165,8 +169,8 @@ class GraspExpert(ScriptedExpert):
             goal = np.array([pos[0], pos[1], self.lift_from + self.lift_m])
             step = self._move(pos, goal, 0.0012, gain=0.5)
             step[:2] = 0.0
-            return self.action(step, self.width)
-        return self.action(np.zeros(3), self.width)
+            return self.action(step, command)
+        return self.action(np.zeros(3), command)
 
     def _restart(self) -> None:
         self.attempts += 1

@@ -164,6 +164,19 @@ def test_expert_succeeds_at_an_unseen_height_and_on_tacumi():
     assert run_expert(make(object="cuboid", embodiment="tacumi"), seed=8)["success"]
 
 
+def test_the_experts_width_command_is_a_function_of_the_observation(stateless_width_check):
+    """While it eases the grip, the expert's width command depends on the observation (and its
+    seeded constants), not on its history. An expert that integrates its own command (start
+    width plus a step per step) fails this, and a policy cannot imitate what it cannot observe."""
+
+    def prepare(fresh, first, phase):
+        fresh.act(first)  # the lift target
+        fresh.set_phase(phase)
+
+    info, checked = stateless_width_check(make(object="cuboid"), 3, ("loosen",), prepare)
+    assert info["success"] and checked >= 10, (info, checked)
+
+
 # -- tactile: torsional shear ---------------------------------------------------------------------
 def _curl(field: np.ndarray, pitch_mm: float) -> float:
     """sum over markers of (r x u)_z about the contact centroid (z-weighted), pad frame, mm^2."""
@@ -185,7 +198,7 @@ def test_rotation_shows_a_curl_field_with_the_rotations_sign():
 
     def on_step(obs, info, expert):
         c = (_curl(obs["tactile_left"], pitch), _curl(obs["tactile_right"], pitch))
-        if expert.phase == "lift" or (
+        if expert.phase in ("lift", "settle") or (
             expert.phase == "loosen"
             and abs(info["rotation_deg"]) < 0.5
             and abs(info["rotation_rate_deg_s"]) < 2.0

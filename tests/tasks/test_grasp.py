@@ -56,6 +56,19 @@ def test_expert_lifts_and_holds_every_fruit(fruit):
     assert FRUITS[fruit].slip_force_n < peak < 0.7 * FRUITS[fruit].crush_force_n
 
 
+def test_the_experts_grip_command_is_a_function_of_the_observation(stateless_width_check):
+    """While it closes and squeezes, the expert's width command depends on the observation (and
+    its seeded target), not on its history. An expert that steps or integrates its own command
+    fails this."""
+
+    def prepare(fresh, first, phase):
+        fresh.set_phase(phase)
+        fresh.settled = 0
+
+    info, checked = stateless_width_check(make("strawberry"), 2, ("close", "squeeze"), prepare)
+    assert info["success"] and checked >= 5, (info, checked)
+
+
 def test_squeezing_hard_crushes_and_marks_the_fruit():
     env = make("cherry_tomato")
     task = env.unwrapped.task
@@ -83,12 +96,13 @@ def test_too_weak_a_grip_slips_and_makes_no_progress():
     state = {}
 
     def barely_touch(expert, obs, info):
+        if expert.phase == "close":  # close slowly, so that the first touch is a light one
+            state["width"] = state.get("width", float(obs["proprio"][9])) - 0.0015
+            return width_action(state["width"])
         if expert.phase in ("squeeze", "lift", "hold"):
             # hold the width at which the pads first felt it: a touch, no squeeze
-            state.setdefault("width", float(obs["proprio"][9]))
-            a = np.zeros(7, np.float32)
+            a = width_action(state.setdefault("touch", float(obs["proprio"][9])))
             a[2] = 0.12  # lift at 1.2 mm per step
-            a[6] = 2.0 * state["width"] - 1.0
             return a
         return None
 
@@ -116,6 +130,9 @@ def test_force_band_between_slip_and_crush():
         state = {}
 
         def fixed_squeeze(expert, obs, info, extra=extra, state=state):
+            if expert.phase == "close":  # close slowly: the squeeze starts at a light touch
+                state["closing"] = state.get("closing", float(obs["proprio"][9])) - 0.0015
+                return width_action(state["closing"])
             if expert.phase in ("squeeze", "lift", "hold"):
                 state.setdefault("width", float(obs["proprio"][9]) - extra)
                 state["steps"] = state.get("steps", 0) + 1
