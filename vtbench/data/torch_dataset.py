@@ -516,6 +516,7 @@ class WindowDataset(Dataset):
                 out[key] = torch.from_numpy(np.ascontiguousarray(x))
         psteps = self.steps("proprio", t, n)
         p = ep.streams[self.proprio_key].at(psteps)
+        width = p[-1, GRIPPER_PROPRIO]  # the anchor step's (psteps ends at t), before normalising
         if self.normalizer is not None:
             p = self.normalizer.minmax("proprio", p)
         out[self.proprio_key] = torch.from_numpy(np.ascontiguousarray(p))
@@ -527,7 +528,6 @@ class WindowDataset(Dataset):
         asteps = self.steps("action", t, n)
         pad = asteps > n - 1
         a = ep.streams[self.action_key].data[np.minimum(asteps, n - 1)]
-        width = ep.streams[self.proprio_key].at(np.array([t]))[0, GRIPPER_PROPRIO]
         if self.normalizer is not None:
             a = self.normalizer.normalize_action(a, width)
         out["action"] = torch.from_numpy(np.ascontiguousarray(a))
