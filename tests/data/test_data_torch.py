@@ -203,46 +203,74 @@ def test_a_view_without_images_gives_the_same_windows_without_camera_frames(prob
 
 def test_relative_gripper_commands_are_offsets_from_the_measured_width(probe_dataset):
     """With ``relative_gripper`` the chunk's width commands are learned relative to the finger
-    width measured at the anchor, mapped with the offsets' own range (every chunk's offsets lie
-    in it), and un-normalising with that width gives the recorded commands back."""
+    width measured at the anchor, mapped with the offsets' quantile range over the chunk's own
+    lags (beyond it clipped), and un-normalising with that width gives the recorded commands
+    back wherever they lie in the range."""
     ds = T.WindowDataset(probe_dataset, split=None, relative_gripper=True)
     absolute = T.WindowDataset(probe_dataset, split=None)
     lo, hi = (ds.stats[T.GRIPPER_OFFSET][k][0] for k in ("min", "max"))
+    lags = ds.strides["action"] * np.arange(ds.counts["action"])
+    assert ds.stats[T.GRIPPER_OFFSET] == T.gripper_offset_range(ds.stats, lags)
+    assert lo <= 0.0 <= hi
     g = T.GRIPPER_ACTION
-    a_lo, a_hi = ds.stats["action"]["min"][g], ds.stats["action"]["max"][g]
+    inside = 0
     for idx in range(0, len(ds), 7):
         sample, plain = ds[idx], absolute[idx]
         width = float(sample[T.GRIPPER_WIDTH_KEY])
         raw = absolute.normalizer.unnormalize_action(plain["action"].numpy())
         offset = raw[:, g] - (2.0 * width - 1.0)
-        assert np.all((offset >= lo - 1e-6) & (offset <= hi + 1e-6))
         expected = 2.0 * (offset - lo) / (hi - lo) - 1.0 if hi > lo else 0.0 * offset
-        np.testing.assert_allclose(sample["action"][:, g].numpy(), expected, atol=1e-5)
+        np.testing.assert_allclose(
+            sample["action"][:, g].numpy(), np.clip(expected, -1.0, 1.0), atol=1e-5
+        )
         np.testing.assert_allclose(sample["action"][:, :g], plain["action"][:, :g])
         back = ds.normalizer.unnormalize_action(sample["action"].numpy(), width)
-        np.testing.assert_allclose(back, raw, atol=1e-5)
-    # an offset spans at most the command range plus the width's
-    assert hi - lo <= a_hi - a_lo + 2.0
+        ok = (offset >= lo - 1e-6) & (offset <= hi + 1e-6)
+        inside += int(ok.sum())
+        np.testing.assert_allclose(back[ok], raw[ok], atol=1e-5)
+    assert inside > 0
     with pytest.raises(ValueError, match="relative to the measured finger width"):
         ds.normalizer.unnormalize_action(ds[0]["action"].numpy())
 
 
-def test_gripper_offsets_cover_every_horizon_up_to_the_longest_chunk():
+def test_the_gripper_offset_range_is_a_quantile_range_over_the_chunks_lags():
+    """A chunk's range is the union of its lags' quantile ranges, so a longer chunk's range
+    holds a shorter one's, and a rare swing of the fingers does not widen it."""
+    t = np.arange(400)
+    actions = np.zeros((400, 7))
+    actions[:, T.GRIPPER_ACTION] = -0.02 + 0.01 * np.sin(t / 7.0)  # a steady squeeze
+    actions[200, T.GRIPPER_ACTION] = -1.0  # one command far outside it
+    proprio = np.full((401, 10), 0.5)  # width 0.5: base 0 in action units
+    stats = {
+        T.GRIPPER_OFFSET_BY_LAG: {
+            "low": [
+                float(np.quantile(x, T.GRIPPER_OFFSET_QUANTILE))
+                for x in T.gripper_offsets(actions, proprio)
+            ],
+            "high": [
+                float(np.quantile(x, 1 - T.GRIPPER_OFFSET_QUANTILE))
+                for x in T.gripper_offsets(actions, proprio)
+            ],
+        }
+    }
+    short = T.gripper_offset_range(stats, [0, 4])
+    long = T.gripper_offset_range(stats, 4 * np.arange(20))
+    assert long["min"][0] <= short["min"][0] and long["max"][0] >= short["max"][0]
+    assert -0.031 < short["min"][0] < -0.02 and short["max"][0] == 0.0
+    assert long["lags"] == list(range(0, 80, 4))
+    with pytest.raises(KeyError, match="recomputed"):
+        T.gripper_offset_range({}, [0])
+
+
+def test_gripper_offsets_cover_every_lag_up_to_the_longest_chunk():
     actions = np.zeros((200, 7))
     actions[:, T.GRIPPER_ACTION] = np.linspace(-1.0, 1.0, 200)
     proprio = np.zeros((201, 10))
-    proprio[:, T.GRIPPER_PROPRIO] = 0.5  # width 0.5: base 0 in action units
-    off = T.gripper_offsets(actions, proprio)
-    assert off.min() == pytest.approx(-1.0) and off.max() == pytest.approx(1.0)
     proprio[:, T.GRIPPER_PROPRIO] = np.linspace(0.0, 1.0, 201)
     off = T.gripper_offsets(actions, proprio)
+    assert len(off) == T.GRIPPER_OFFSET_HORIZON + 1
     base = 2.0 * proprio[:200, T.GRIPPER_PROPRIO] - 1.0
     cmd = actions[:, T.GRIPPER_ACTION]
-    pairs = [
-        cmd[t + d] - base[t]
-        for t in range(200)
-        for d in range(T.GRIPPER_OFFSET_HORIZON + 1)
-        if t + d < 200
-    ]
-    assert len(off) == len(pairs)
-    assert off.min() == pytest.approx(min(pairs)) and off.max() == pytest.approx(max(pairs))
+    for d in (0, 1, 17, T.GRIPPER_OFFSET_HORIZON):
+        np.testing.assert_allclose(off[d], [cmd[t + d] - base[t] for t in range(200 - d)])
+    assert len(T.gripper_offsets(actions[:10], proprio[:11])) == 10  # a short episode: lags < 10

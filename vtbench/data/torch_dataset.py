@@ -34,7 +34,8 @@ Normalisation (``normalize=True``): actions and proprioception are mapped from t
 tactile fields are standardised with per-channel (x, y, z) mean / std. With
 ``relative_gripper=True`` the chunk's gripper commands are first taken relative to the finger width
 measured at the anchor step (``gripper_width`` in the sample), and mapped with the range of that
-offset (see :class:`Normalizer`). The statistics are computed once over the *train* split and saved
+offset over the chunk's own lags (its 0.5% / 99.5% quantiles; beyond them clipped, see
+:class:`Normalizer`). The statistics are computed once over the *train* split and saved
 beside the data as ``norm_stats.json`` with a fingerprint of the episode files they came from;
 later datasets (any split) load that file instead of recomputing, and recompute only if the
 dataset's train files changed. ``stats_path`` points at another file (e.g. a training set's stats
@@ -69,10 +70,17 @@ OPTIONAL_MINMAX_STREAMS = ("privileged", "wrench")
 AT_ACTIONS = "_at_actions"  # suffix of a tactile key's fields at the chunk's action steps
 GRIPPER_ACTION = 6  # the action's gripper width command, in [-1, 1] (2 x width - 1)
 GRIPPER_PROPRIO = 7 + 2  # proprio's measured finger width, in [0, 1] (after position and 2 axes)
-GRIPPER_OFFSET = "gripper_offset"  # statistics key of the width command relative to the width
-# Horizons (control steps) over which the gripper offset's range is taken: the longest chunk of
-# any agent (20 actions at 15 Hz, 80 steps), so that one statistic serves every chunk length.
+GRIPPER_OFFSET = "gripper_offset"  # the range a relative gripper command is mapped with
+# Statistics key of the gripper offset's range at every lag (control steps between the width's
+# measurement and the command) up to GRIPPER_OFFSET_HORIZON, the longest chunk of any agent (20
+# actions at 15 Hz, 80 steps): a dataset takes the range over its own chunk's lags from it.
+GRIPPER_OFFSET_BY_LAG = "gripper_offset_by_lag"
 GRIPPER_OFFSET_HORIZON = 80
+# The offset's range is its 0.5% / 99.5% quantiles, not its min / max: the extremes are the few
+# steps where the fingers swing open or shut (a grasp's close: -1.2, a 0.004 quantile), which a
+# min / max range would make as wide as the absolute command's and which clipping only slows
+# (the next plan takes its offset from the width the fingers reached).
+GRIPPER_OFFSET_QUANTILE = 0.005
 GRIPPER_WIDTH_KEY = "gripper_width"  # the sample key of the measured width at the anchor step
 
 
@@ -120,6 +128,7 @@ def compute_stats(
     sums: dict[str, np.ndarray] = {}
     sqs: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
+    offsets: dict[int, list[np.ndarray]] = {}
     for path in files:
         with episode_file.EpisodeFile(path) as ef:
             for key in ("action", proprio_key, *OPTIONAL_MINMAX_STREAMS):
@@ -128,17 +137,12 @@ def compute_stats(
                 x = ef.file["streams"][key]["data"][()].astype(np.float64)
                 lo[key] = np.minimum(lo[key], x.min(0)) if key in lo else x.min(0)
                 hi[key] = np.maximum(hi[key], x.max(0)) if key in hi else x.max(0)
-            offsets = gripper_offsets(
+            lagged = gripper_offsets(
                 ef.file["streams"]["action"]["data"][()],
                 ef.file["streams"][proprio_key]["data"][()],
             )
-            lo_o, hi_o = offsets.min(keepdims=True), offsets.max(keepdims=True)
-            lo[GRIPPER_OFFSET] = (
-                np.minimum(lo[GRIPPER_OFFSET], lo_o) if GRIPPER_OFFSET in lo else lo_o
-            )
-            hi[GRIPPER_OFFSET] = (
-                np.maximum(hi[GRIPPER_OFFSET], hi_o) if GRIPPER_OFFSET in hi else hi_o
-            )
+            for d, x in enumerate(lagged):
+                offsets.setdefault(d, []).append(x.astype(np.float32))
             keys = tactile_keys
             if keys is None:
                 keys = [k for k in ef.file["streams"] if k.startswith("tactile")]
@@ -152,7 +156,17 @@ def compute_stats(
     stats: dict[str, Any] = {
         "action": {"min": lo["action"].tolist(), "max": hi["action"].tolist()},
         "proprio": {"min": lo[proprio_key].tolist(), "max": hi[proprio_key].tolist()},
-        GRIPPER_OFFSET: {"min": lo[GRIPPER_OFFSET].tolist(), "max": hi[GRIPPER_OFFSET].tolist()},
+        GRIPPER_OFFSET_BY_LAG: {
+            "quantile": GRIPPER_OFFSET_QUANTILE,
+            "low": [
+                float(np.quantile(np.concatenate(offsets[d]), GRIPPER_OFFSET_QUANTILE))
+                for d in sorted(offsets)
+            ],
+            "high": [
+                float(np.quantile(np.concatenate(offsets[d]), 1.0 - GRIPPER_OFFSET_QUANTILE))
+                for d in sorted(offsets)
+            ],
+        },
     }
     for key in OPTIONAL_MINMAX_STREAMS:
         if key in lo:
@@ -164,16 +178,34 @@ def compute_stats(
     return stats
 
 
-def gripper_offsets(actions: np.ndarray, proprio: np.ndarray) -> np.ndarray:
-    """Every gripper command of an episode relative to the width measured ``d`` steps before it,
-    for ``d`` in 0..``GRIPPER_OFFSET_HORIZON`` (action units: command - (2 x width - 1)).
+def gripper_offsets(actions: np.ndarray, proprio: np.ndarray) -> list[np.ndarray]:
+    """An episode's gripper commands relative to the width measured ``d`` steps before each, for
+    every lag ``d`` in 0..``GRIPPER_OFFSET_HORIZON`` the episode is long enough for (element
+    ``d``; action units: command - (2 x width - 1)).
 
     ``actions`` (n, 7) and ``proprio`` (n + 1, 10): action t is taken after proprio t."""
     cmd = np.asarray(actions, np.float64)[:, GRIPPER_ACTION]
     width = 2.0 * np.asarray(proprio, np.float64)[: len(cmd), GRIPPER_PROPRIO] - 1.0
     n = len(cmd)
-    out = [cmd[d:] - width[: n - d] for d in range(min(GRIPPER_OFFSET_HORIZON, n - 1) + 1)]
-    return np.concatenate(out)
+    return [cmd[d:] - width[: n - d] for d in range(min(GRIPPER_OFFSET_HORIZON, n - 1) + 1)]
+
+
+def gripper_offset_range(stats: dict[str, Any], lags) -> dict[str, list[float]]:
+    """The ``gripper_offset`` statistics of a chunk whose commands lie ``lags`` steps after
+    its plan: the union of the per-lag quantile ranges (0 included, the command that holds the
+    width)."""
+    if GRIPPER_OFFSET_BY_LAG not in stats:
+        raise KeyError(
+            f"no {GRIPPER_OFFSET_BY_LAG!r} statistics for a relative gripper command (have "
+            f"{sorted(stats)}); a norm_stats.json written before them is recomputed when a "
+            f"dataset with relative_gripper=True loads it, a given stats_path is not"
+        )
+    by_lag = stats[GRIPPER_OFFSET_BY_LAG]
+    longest = len(by_lag["low"]) - 1
+    idx = [min(int(d), longest) for d in lags]
+    low = min(0.0, *(by_lag["low"][d] for d in idx))
+    high = max(0.0, *(by_lag["high"][d] for d in idx))
+    return {"min": [low], "max": [high], "lags": sorted(set(idx))}
 
 
 def load_or_compute_stats(
@@ -232,7 +264,8 @@ class Normalizer:
 
     ``relative_gripper``: the gripper command of an action is learned as its offset from the
     finger width measured when the chunk was planned, mapped with the offset's own range
-    (``gripper_offset`` statistics). Why: the finger servo's force is proportional to that
+    (``gripper_offset`` statistics: the quantile range over the lags of the dataset's chunk,
+    :func:`gripper_offset_range`; an offset beyond it is clipped). Why: the finger servo's force is proportional to that
     offset, so the grip a task needs is a few hundredths of the width range (holding a 6 g
     object turning in the hand: a squeeze of 0.02 in action units against a width range of
     0.4); an absolute command puts that within the policy's error. Models trained before it
@@ -299,9 +332,13 @@ class Normalizer:
         width (proprio, [0, 1]) the gripper offset is taken from, broadcastable to
         ``a[..., 6]``; needed with ``relative_gripper``."""
         a = np.array(a, np.float32)
-        if self.relative_gripper:
-            a[..., GRIPPER_ACTION] -= self._gripper_base(width)
-        return self.minmax("action", a)
+        if not self.relative_gripper:
+            return self.minmax("action", a)
+        a[..., GRIPPER_ACTION] -= self._gripper_base(width)
+        y = self.minmax("action", a)
+        # An offset beyond its quantile range is clipped (an action may be, an input not).
+        y[..., GRIPPER_ACTION] = np.clip(y[..., GRIPPER_ACTION], -1.0, 1.0)
+        return y
 
     def unnormalize_action(self, y: np.ndarray, width=None) -> np.ndarray:
         """The inverse of :meth:`normalize_action` (env units)."""
@@ -448,9 +485,12 @@ class WindowDataset(Dataset):
                 minmax_keys=(
                     *(("privileged",) if self.state_columns is not None else ()),
                     *((force_key,) if force_key is not None else ()),
-                    *((GRIPPER_OFFSET,) if self.relative_gripper else ()),
+                    *((GRIPPER_OFFSET_BY_LAG,) if self.relative_gripper else ()),
                 ),
             )
+            if self.relative_gripper:
+                lags = self.strides["action"] * np.arange(action_chunk)
+                self.stats = {**self.stats, GRIPPER_OFFSET: gripper_offset_range(self.stats, lags)}
             self.normalizer = Normalizer(self.stats, relative_gripper=self.relative_gripper)
 
     def __len__(self) -> int:
