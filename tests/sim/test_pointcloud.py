@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from vtbench.sim.camera import CameraMount, PinholeCamera, camera_mount
-from vtbench.sim.pointcloud import PointCloudConfig, backproject, calibrated_camera, point_cloud
+from vtbench.sim.pointcloud import (
+    PointCloudConfig,
+    backproject,
+    calibrated_camera,
+    farthest_point_indices,
+    point_cloud,
+)
 
 CAMERA = PinholeCamera(fovy_deg=58.0, width=48, height=40)
 
@@ -66,6 +72,17 @@ def test_a_cloud_has_a_fixed_size_lies_in_its_box_and_is_seeded(sampler):
         depth, CAMERA, mount, tcp_pos, tcp_rot, np.random.default_rng(0), empty
     )
     assert pts.shape == (8, 3) and not valid.any()
+
+
+def test_farthest_point_sampling_takes_the_farthest_point_at_every_step():
+    """Each chosen point is the one farthest from all chosen before it (the definition, by brute
+    force), starting from the seeded random point."""
+    points = np.random.default_rng(3).normal(size=(300, 3))
+    idx = farthest_point_indices(points, 40, np.random.default_rng(5))
+    assert idx[0] == np.random.default_rng(5).integers(300) and len(set(idx)) == 40
+    for k in range(1, 40):
+        gaps = np.linalg.norm(points[:, None] - points[idx[:k]][None], axis=-1).min(1)
+        assert idx[k] == int(np.argmax(gaps))
 
 
 def test_farthest_point_sampling_spreads_over_the_surface():

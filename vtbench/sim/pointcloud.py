@@ -76,13 +76,25 @@ def backproject(depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
 
 
 def farthest_point_indices(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` indices of ``points`` (m, 3), m >= n, by farthest-point sampling from a random start."""
+    """``n`` indices of ``points`` (m, 3), m >= n, by farthest-point sampling from a random start.
+
+    The squared distances are summed over separate coordinate arrays into preallocated buffers:
+    a row-wise ``sum(axis=1)`` of (m, 3) made the 512-point sampling of a 96 x 96 frame about ten
+    times slower (255 against 23 ms), the cost of building a training set's clouds."""
+    x, y, z = np.ascontiguousarray(np.asarray(points, np.float64).T)
     chosen = np.empty(n, np.int64)
-    chosen[0] = rng.integers(len(points))
-    dist = np.sum((points - points[chosen[0]]) ** 2, axis=1)
+    c = chosen[0] = rng.integers(len(x))
+    dist = (x - x[c]) ** 2 + (y - y[c]) ** 2 + (z - z[c]) ** 2
+    d, t = np.empty_like(dist), np.empty_like(dist)
     for k in range(1, n):
-        chosen[k] = int(np.argmax(dist))
-        dist = np.minimum(dist, np.sum((points - points[chosen[k]]) ** 2, axis=1))
+        c = chosen[k] = int(dist.argmax())
+        np.subtract(x, x[c], out=d)
+        np.multiply(d, d, out=d)
+        for axis in (y, z):
+            np.subtract(axis, axis[c], out=t)
+            np.multiply(t, t, out=t)
+            np.add(d, t, out=d)
+        np.minimum(dist, d, out=dist)
     return chosen
 
 
