@@ -153,19 +153,15 @@ def compute_stats(
                 sums[key] = sums.get(key, 0.0) + x.sum(0)
                 sqs[key] = sqs.get(key, 0.0) + (x * x).sum(0)
                 counts[key] = counts.get(key, 0) + len(x)
+    q = GRIPPER_OFFSET_QUANTILE
+    bounds = [np.quantile(np.concatenate(offsets[d]), [q, 1.0 - q]) for d in sorted(offsets)]
     stats: dict[str, Any] = {
         "action": {"min": lo["action"].tolist(), "max": hi["action"].tolist()},
         "proprio": {"min": lo[proprio_key].tolist(), "max": hi[proprio_key].tolist()},
         GRIPPER_OFFSET_BY_LAG: {
-            "quantile": GRIPPER_OFFSET_QUANTILE,
-            "low": [
-                float(np.quantile(np.concatenate(offsets[d]), GRIPPER_OFFSET_QUANTILE))
-                for d in sorted(offsets)
-            ],
-            "high": [
-                float(np.quantile(np.concatenate(offsets[d]), 1.0 - GRIPPER_OFFSET_QUANTILE))
-                for d in sorted(offsets)
-            ],
+            "quantile": q,
+            "low": [float(b[0]) for b in bounds],
+            "high": [float(b[1]) for b in bounds],
         },
     }
     for key in OPTIONAL_MINMAX_STREAMS:
@@ -265,8 +261,8 @@ class Normalizer:
     ``relative_gripper``: the gripper command of an action is learned as its offset from the
     finger width measured when the chunk was planned, mapped with the offset's own range
     (``gripper_offset`` statistics: the quantile range over the lags of the dataset's chunk,
-    :func:`gripper_offset_range`; an offset beyond it is clipped). Why: the finger servo's force is proportional to that
-    offset, so the grip a task needs is a few hundredths of the width range (holding a 6 g
+    :func:`gripper_offset_range`; an offset beyond it is clipped). Why: the finger servo's
+    force is proportional to that offset, so the grip a task needs is a few hundredths of the width range (holding a 6 g
     object turning in the hand: a squeeze of 0.02 in action units against a width range of
     0.4); an absolute command puts that within the policy's error. Models trained before it
     read absolute commands.
