@@ -158,6 +158,20 @@ def add_commands(sub) -> None:
     lad.add_argument("--protocol", default="paper", help="protocol of committed results by name")
     lad.add_argument("--out", default=None, help="also write the table to this Markdown file")
     lad.set_defaults(func=cmd_leaderboard_ladder)
+    rec = lb_sub.add_parser(
+        "recovery",
+        parents=[common],
+        help="per P cell: contact lost and recovery steps after the perturbation, paired",
+    )
+    rec.add_argument(
+        "agents",
+        nargs="+",
+        help="agents (committed results) or results files / run dirs; "
+        "the first is paired against each of the others",
+    )
+    rec.add_argument("--protocol", default="paper", help="protocol of committed results by name")
+    rec.add_argument("--out", default=None, help="also write the tables to this Markdown file")
+    rec.set_defaults(func=cmd_leaderboard_recovery)
 
 
 def cmd_evaluate(args) -> int:
@@ -537,6 +551,22 @@ def cmd_leaderboard_ladder(args) -> int:
     print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
+    return 0
+
+
+def cmd_leaderboard_recovery(args) -> int:
+    from vtbench.eval.compare import resolve_results
+    from vtbench.eval.leaderboard import load_results
+    from vtbench.eval.recovery import recovery_markdown
+
+    try:
+        docs = [load_results(resolve_results(r, args.protocol, args.dir)) for r in args.agents]
+        text = recovery_markdown(docs)
+    except (ValueError, FileNotFoundError) as exc:
+        return _error(str(exc))
+    print(text, end="")
+    if args.out:
+        Path(args.out).write_text(text)
     return 0
 
 
