@@ -1,6 +1,7 @@
 """The diffusion-policy path end to end on a tiny model: training, resume, checkpoints, running."""
 
 import dataclasses
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -404,3 +405,16 @@ def trained_absolute(data, tmp_path):
     out = tmp_path / "absolute"
     train(data, out)
     return out / "model.pt"
+
+
+def test_family_settings_are_the_recipe_of_their_family_and_a_set_wins(probe_dataset):
+    class PerFamily(TinyAgent):
+        family_settings: ClassVar = {
+            "probe": {"train.batch_size": 4, "policy.image.blocks": [1, 1, 1]}
+        }
+
+    run = PerFamily.prepare_training("probe", probe_dataset)
+    assert run.train.batch_size == 4 and run.policy.image.blocks == (1, 1, 1)
+    run = PerFamily.prepare_training("probe", probe_dataset, overrides={"train.batch_size": 2})
+    assert run.train.batch_size == 2 and run.policy.image.blocks == (1, 1, 1)
+    assert TinyAgent.prepare_training("probe", probe_dataset).train.batch_size == 8

@@ -161,6 +161,9 @@ class DiffusionPolicyAgent(ChunkedAgent):
     policy_class: ClassVar[type] = DiffusionPolicy
     # The config sections ``overrides`` may address (``--set <section>.<field>=...``).
     config_sections: ClassVar[tuple[str, ...]] = ("policy", "train")
+    # Per-family recipe settings, as ``--set`` paths and values (a ``--set`` of the same path
+    # wins): the settings an agent's authors chose for one family on the tuning protocol.
+    family_settings: ClassVar[dict[str, dict[str, Any]]] = {}
     inference_steps: ClassVar[int | None] = None  # DDIM steps at run time (None: the checkpoint's)
     # Whether its tactile encoder reads any sensor's lattice (an implicit decoder's does); PCA and
     # lattice convolutions do not, so a transfer-sensor evaluation of them is refused.
@@ -361,9 +364,8 @@ class DiffusionPolicyAgent(ChunkedAgent):
             )
         if meta.get("task") != family:
             raise ValueError(f"{data} holds {meta.get('task')!r} demonstrations, not {family!r}")
-        unknown = sorted(
-            k for k in (overrides or {}) if k.split(".", 1)[0] not in cls.config_sections
-        )
+        overrides = {**cls.family_settings.get(family, {}), **(overrides or {})}
+        unknown = sorted(k for k in overrides if k.split(".", 1)[0] not in cls.config_sections)
         if unknown:
             raise ValueError(
                 f"override {unknown[0]!r} names no config section of agent {cls.name!r} "
@@ -431,7 +433,7 @@ class DiffusionPolicyAgent(ChunkedAgent):
             "val_episodes": len(val_set.files),
             "held_out": held_out,
         }
-        return TrainingRun(pc, cfg, train_set, val_set, shapes, context, extra, overrides or {})
+        return TrainingRun(pc, cfg, train_set, val_set, shapes, context, extra, overrides)
 
     @classmethod
     def build_policy(cls, run: TrainingRun) -> torch.nn.Module:
