@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from vtbench.omnivta.policy.configuration import (
     AFP,
+    FAMILY_SETTINGS,
     INFERENCE_STEPS,
     REFLEX_TRAIN,
     TRAIN,
@@ -63,6 +64,7 @@ class OmniVTANoRLTCAgent(DiffusionPolicyAgent):
     name = "omnivta_no_rltc"
     policy_config = AFP
     train_config = TRAIN
+    family_settings = FAMILY_SETTINGS
     inference_steps = INFERENCE_STEPS
     checkpoint_dir = Path(__file__).parent / "checkpoints"
     policy_class = AFPPolicy

@@ -59,20 +59,38 @@ class TouchConfig:
     ddim_steps: int = 4  # the VTWM's, when it is the predictor
 
 
+ZERO_TARGETS = ("in_band", "contact", "all")
+
+
 @dataclass(frozen=True)
 class RLTCConfig:
     """The reflexive latent tactile controller (``reflex.py``; the paper's section 4.4).
 
     ``history``: the past executed actions it reads (h, as TCP-frame deltas); ``hidden``: the
     MLP's two hidden widths (three layers with the output); ``scale``: the final action is the
-    slow action plus ``scale`` times the residual. ``normal_per_recovery``: normal-contact samples
-    (target zero) drawn per recovery sample of the training set."""
+    slow action plus ``scale`` times the residual. ``normal_per_recovery``: normal samples
+    (target zero) drawn per recovery sample of the training set. ``zero_targets``: which steps
+    are normal: ``"contact"`` in-band contact steps, the paper's "normal-contact samples";
+    ``"in_band"`` every step neither recovering nor out of the family's band (the free motion
+    before and after the interaction window too); ``"all"`` every step that is not recovering
+    (out-of-band transients of unperturbed operation, such as the load ramp at first contact,
+    too). With the paper's rule the reflex never sees free motion in training and acts there:
+    on wipe it pushes the approach by up to 0.1 of a full step, while on peel that push is what
+    brings the blade to the skin; measured on the tuning protocol (README, OmniVTA), the paper's
+    rule stays the default."""
 
     ltd: LTDConfig = LTDConfig(width=32)
     history: int = 4
     hidden: tuple[int, ...] = (128, 128)
     scale: float = 1.0
     normal_per_recovery: int = 3
+    zero_targets: str = "contact"
+
+    def __post_init__(self):
+        if self.zero_targets not in ZERO_TARGETS:
+            raise ValueError(
+                f"zero_targets must be one of {ZERO_TARGETS}, got {self.zero_targets!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -101,6 +119,13 @@ class AFPConfig:
 AFP = AFPConfig()
 TRAIN = DP_TRAIN
 INFERENCE_STEPS = DP_INFERENCE_STEPS
+# Per-family settings chosen on the tuning protocol (docs/protocols/tuning.json; README, OmniVTA).
+# Wipe: with the paper's zero-target rule the reflex fires through the approach and at first
+# contact (tuning Wipe O 0 of 20 at scale 1, 4 of 20 at 0.25, against 10 of 20 for the AFP
+# alone); zero targets over free motion too and a quarter of the residual give 11 of 20.
+FAMILY_SETTINGS = {
+    "wipe": {"policy.reflex.zero_targets": "in_band", "policy.reflex.scale": 0.25},
+}
 # The RLTC's stage: a 0.05M-parameter MLP on a few thousand samples.
 REFLEX_TRAIN = TrainConfig(
     steps=3000,

@@ -18,9 +18,10 @@ the later ones.
 **Training** (:class:`RecoverySamples`): the expert's recovery steps after a perturbation (the
 standard sets' ``recovery`` labels) with the target "the expert's action minus the slow
 policy's action at that step" (the AFP's plan at the step's anchor, sampled with the noise the
-agent would draw there, interpolated to the step as the agent executes it), and normal-contact
-steps (in contact, inside the family's tactile band, not recovering) with target zero, drawn
-``normal_per_recovery`` per recovery step. The loss is the MSE over the 7 action dimensions.
+agent would draw there, interpolated to the step as the agent executes it), and normal steps
+with target zero, drawn ``normal_per_recovery`` per recovery step: in contact, inside the
+family's tactile band and not recovering (``RLTCConfig.zero_targets``: ``"in_band"`` adds the
+free motion outside the interaction window, ``"all"`` every step not recovering). The loss is the MSE over the 7 action dimensions.
 """
 
 from __future__ import annotations
@@ -69,6 +70,21 @@ def current_frame_latent(models: TouchModels, frames: np.ndarray) -> np.ndarray:
     repeated = np.repeat(frames.reshape(pads * n, 1, *frames.shape[2:]), FRAMES_PER_LATENT, axis=1)
     z = models.encode_tactile(repeated)[:, -1]  # (pads * N, C, h, w)
     return models.standardise(z.reshape(pads, n, *z.shape[1:]).transpose(0, 1))
+
+
+def zero_target_steps(
+    rule: str, recovery: np.ndarray, out_of_band: np.ndarray, contact: np.ndarray
+) -> np.ndarray:
+    """The steps that may be drawn as zero-target samples under ``RLTCConfig.zero_targets``:
+    never a recovering step; ``"all"`` every other, ``"in_band"`` those not out of the band
+    (free motion outside the interaction window is not out of band), ``"contact"`` those also
+    in contact."""
+    normal = ~recovery
+    if rule != "all":
+        normal &= ~out_of_band
+    if rule == "contact":
+        normal &= contact
+    return normal
 
 
 class RLTC(nn.Module):
@@ -152,10 +168,11 @@ class RecoverySamples(Dataset):
             n = ep.n_steps
             steps = np.arange(n)
             recovery = labels["recovery"][:n].astype(bool)
-            normal = (
-                ep.streams["contact"].data[:n].astype(bool)
-                & ~labels["out_of_band"][:n].astype(bool)
-                & ~recovery
+            normal = zero_target_steps(
+                config.zero_targets,
+                recovery,
+                labels["out_of_band"][:n].astype(bool),
+                ep.streams["contact"].data[:n].astype(bool),
             )
             rec = steps[recovery]
             k = min(len(normal.nonzero()[0]), config.normal_per_recovery * len(rec))
@@ -175,7 +192,7 @@ class RecoverySamples(Dataset):
             targets.append(np.where(is_rec[:, None], actions[chosen], 0.0))
             rows.extend((i, int(t), bool(r)) for t, r in zip(chosen, is_rec, strict=True))
         if not rows:
-            raise ValueError(f"no recovery or normal-contact steps in {windows.root}")
+            raise ValueError(f"no recovery or normal steps in {windows.root}")
         self.rows = rows
         self.stats = windows.stats  # the policy's normaliser, saved with the checkpoint
         self.current = np.concatenate(currents)

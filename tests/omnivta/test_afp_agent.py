@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import torch
 from vtbench.omnivta.policy import OmniVTAAgent, OmniVTANoRLTCAgent
-from vtbench.omnivta.policy.configuration import AFPConfig, FusionConfig, LTDConfig, TouchConfig
+from vtbench.omnivta.policy.configuration import (
+    ZERO_TARGETS,
+    AFPConfig,
+    FusionConfig,
+    LTDConfig,
+    TouchConfig,
+)
 from vtbench.omnivta.policy.reflex import past_deltas
 from vtbench.omnivta.policy.touch import (
     CONDITION_STEPS,
@@ -262,16 +268,22 @@ def test_the_reflex_stage_trains_on_recovery_residuals_with_the_afp_frozen(train
     assert set(summary["eval"]) >= {"rmse", "rms"}
 
 
-def test_the_recovery_target_is_the_expert_action_minus_the_slow_action(trained_reflex, probe96):
+def reflex_inputs(checkpoint, root):
+    """(the trained model, its touch models, the AFP windows of ``root``, the slow actions)."""
     from vtbench.omnivta.policy import slow_actions
+
+    agent = TinyOmniVTA(checkpoint=checkpoint)
+    m = next(iter(agent.models.values()))
+    models = agent.touch[m.config.touch].models
+    windows = AFPWindows(WindowDataset(root, None, tactile_keys=()), models)
+    return m, models, windows, slow_actions(windows, m.policy, None)
+
+
+def test_the_recovery_target_is_the_expert_action_minus_the_slow_action(trained_reflex, probe96):
     from vtbench.omnivta.policy.reflex import RESIDUAL, RecoverySamples
 
     out, _ = trained_reflex
-    agent = TinyOmniVTA(checkpoint=out / "model.pt")
-    m = next(iter(agent.models.values()))
-    models = agent.touch[m.config.touch].models
-    windows = AFPWindows(WindowDataset(probe96, None, tactile_keys=()), models)
-    slow = slow_actions(windows, m.policy, None)
+    m, models, windows, slow = reflex_inputs(out / "model.pt", probe96)
     samples = RecoverySamples(windows, models, m.config.reflex, slow, 0)
     k = next(j for j, (_, _, r) in enumerate(samples.rows) if r)
     i, t, _ = samples.rows[k]
@@ -279,6 +291,46 @@ def test_the_recovery_target_is_the_expert_action_minus_the_slow_action(trained_
     np.testing.assert_allclose(samples[k][RESIDUAL].numpy(), expert - slow([(i, t)])[0], atol=1e-5)
     normal = next(j for j, (_, _, r) in enumerate(samples.rows) if not r)
     assert not samples[normal][RESIDUAL].any()
+
+
+def test_free_motion_gets_zero_targets_only_when_asked_for(trained_reflex, probe96):
+    """The paper's rule (the default) draws zero-target samples from in-band contact only;
+    ``in_band`` adds the free motion of the approach."""
+    from vtbench.omnivta.policy.reflex import RecoverySamples
+
+    from vtbench.data import episode_file
+
+    out, _ = trained_reflex
+    m, models, windows, slow = reflex_inputs(out / "model.pt", probe96)
+    contact = [
+        episode_file.load_episode(f, ("contact",), state=False).streams["contact"].data
+        for f in windows.files
+    ]
+
+    def free_motion_samples(zero_targets):
+        config = dataclasses.replace(m.config.reflex, zero_targets=zero_targets)
+        rows = RecoverySamples(windows, models, config, slow, 0).rows
+        return sum(not contact[i][t] for i, t, recovering in rows if not recovering)
+
+    assert free_motion_samples("in_band") > 0
+    assert free_motion_samples("contact") == 0
+    with pytest.raises(ValueError, match="zero_targets"):
+        dataclasses.replace(m.config.reflex, zero_targets="never")
+
+
+def test_the_zero_target_rules_select_the_steps_their_names_say():
+    from vtbench.omnivta.policy.reflex import zero_target_steps
+
+    # steps: free motion, first-contact ramp (out of band), in-band contact, recovering
+    recovery = np.array([False, False, False, True])
+    out_of_band = np.array([False, True, False, True])
+    contact = np.array([False, True, True, False])
+    rules = {r: zero_target_steps(r, recovery, out_of_band, contact).tolist() for r in ZERO_TARGETS}
+    assert rules == {
+        "all": [True, True, True, False],
+        "in_band": [True, False, True, False],
+        "contact": [False, False, True, False],
+    }
 
 
 def test_the_reflex_answers_touch_within_one_control_step(trained_reflex):
