@@ -11,7 +11,7 @@ import pytest
 from vtbench.agents.registry import available_agents, get_agent_factory
 from vtbench.data.build import load_recipe
 from vtbench.learning.agent import DiffusionPolicyAgent
-from vtbench.learning.config import config_from_dict, config_to_dict
+from vtbench.learning.config import config_from_dict, config_to_dict, with_overrides
 
 # All committed checkpoints of dp, dp_tactile, dp_state and dp_tactile_state together.
 COMMITTED_LIMIT_MB = 40.0
@@ -81,7 +81,8 @@ def test_committed_checkpoints_load_and_match_the_standard_recipe(name, path):
     assert (ctx.sensor, ctx.embodiment) == (settings["sensor"], settings["embodiment"])
     assert ctx.image_size == (settings["image_size"],) * 2
     assert model.checkpoint.storage_dtype == "float16"
-    expected = cls.policy_config
+    # The family's own recipe settings (chosen on the tuning protocol) are part of its recipe.
+    expected = with_overrides(cls.policy_config, "policy", cls.family_settings.get(path.stem))
     saved = model.checkpoint.configs["policy"]
     saved = saved.get("policy", saved)["observation"]  # a policy wrapping the core's, or the core's
     legacy = {k: v for k, v in LEGACY_OBSERVATION.items() if k not in saved}
