@@ -21,7 +21,8 @@ policy's action at that step" (the AFP's plan at the step's anchor, sampled with
 agent would draw there, interpolated to the step as the agent executes it), and normal steps
 with target zero, drawn ``normal_per_recovery`` per recovery step: in contact, inside the
 family's tactile band and not recovering (``RLTCConfig.zero_targets``: ``"in_band"`` adds the
-free motion outside the interaction window, ``"all"`` every step not recovering). The loss is the MSE over the 7 action dimensions.
+free motion outside the interaction window, ``"all"`` every step not recovering). The loss is
+the MSE over the 7 action dimensions.
 """
 
 from __future__ import annotations

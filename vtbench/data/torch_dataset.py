@@ -262,9 +262,9 @@ class Normalizer:
     finger width measured when the chunk was planned, mapped with the offset's own range
     (``gripper_offset`` statistics: the quantile range over the lags of the dataset's chunk,
     :func:`gripper_offset_range`; an offset beyond it is clipped). Why: the finger servo's
-    force is proportional to that offset, so the grip a task needs is a few hundredths of the width range (holding a 6 g
-    object turning in the hand: a squeeze of 0.02 in action units against a width range of
-    0.4); an absolute command puts that within the policy's error. Models trained before it
+    force is proportional to that offset, so the grip a task needs is a few hundredths of the
+    width range (holding a 6 g object turning in the hand: a squeeze of 0.02 in action units
+    against a width range of 0.4); an absolute command puts that within the policy's error. Models trained before it
     read absolute commands.
     """
 

@@ -99,6 +99,10 @@ def add_commands(sub) -> None:
     lb_sub.required = True
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--dir", default=None, help="leaderboard directory (default: leaderboard/)")
+    # Tables made from committed results of one protocol (ladder, recovery).
+    report = argparse.ArgumentParser(add_help=False, parents=[common])
+    report.add_argument("--protocol", default="paper", help="protocol of committed results by name")
+    report.add_argument("--out", default=None, help="also write the tables to this Markdown file")
     r = lb_sub.add_parser("render", parents=[common], help="write leaderboard/README.md")
     r.set_defaults(func=cmd_leaderboard_render)
     c = lb_sub.add_parser(
@@ -146,7 +150,7 @@ def add_commands(sub) -> None:
     cmp.set_defaults(func=cmd_leaderboard_compare)
     lad = lb_sub.add_parser(
         "ladder",
-        parents=[common],
+        parents=[report],
         help="per family: the state / image rungs with and without touch, and where the gap lies",
     )
     lad.add_argument(
@@ -155,12 +159,10 @@ def add_commands(sub) -> None:
         metavar="STATE,STATE_TOUCH,IMAGE,IMAGE_TOUCH",
         help="the four agents (names of committed results, or results files / run dirs)",
     )
-    lad.add_argument("--protocol", default="paper", help="protocol of committed results by name")
-    lad.add_argument("--out", default=None, help="also write the table to this Markdown file")
     lad.set_defaults(func=cmd_leaderboard_ladder)
     rec = lb_sub.add_parser(
         "recovery",
-        parents=[common],
+        parents=[report],
         help="per P cell: contact lost and recovery steps after the perturbation, paired",
     )
     rec.add_argument(
@@ -169,8 +171,6 @@ def add_commands(sub) -> None:
         help="agents (committed results) or results files / run dirs; "
         "the first is paired against each of the others",
     )
-    rec.add_argument("--protocol", default="paper", help="protocol of committed results by name")
-    rec.add_argument("--out", default=None, help="also write the tables to this Markdown file")
     rec.set_defaults(func=cmd_leaderboard_recovery)
 
 

@@ -68,10 +68,12 @@ def paired_recovery(doc_a: dict[str, Any], doc_b: dict[str, Any]) -> list[dict[s
     for key in sorted(set(a) & set(b)):
         ra, rb = a[key], b[key]
         column = column_name(ra["task"], ra["setting"])
-        cells.setdefault(column, [])
-        if ra.get("recovery_steps") is not None and rb.get("recovery_steps") is not None:
-            if ra.get("contact_broken") and rb.get("contact_broken"):
-                cells[column].append((int(ra["recovery_steps"]), int(rb["recovery_steps"])))
+        pairs = cells.setdefault(column, [])
+        both = all(
+            r.get("contact_broken") and r.get("recovery_steps") is not None for r in (ra, rb)
+        )
+        if both:
+            pairs.append((int(ra["recovery_steps"]), int(rb["recovery_steps"])))
     out = []
     for column, pairs in cells.items():
         faster_a = sum(x < y for x, y in pairs)
